@@ -1,0 +1,1 @@
+"""Bundled printer/material profiles (TOML), shipped as package data."""

@@ -1,0 +1,1 @@
+"""Direct slicing of B-spline solids and toolpath generation."""
