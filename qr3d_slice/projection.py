@@ -1,0 +1,183 @@
+"""Point projection onto B-spline surfaces.
+
+Two problems, both Newton iterations vectorised over many points:
+
+* closest point:  min |r(u, v) - P|  (the paper's "click" on the surface);
+* along a direction, the paper's eq. (1):  r(u, v) = Gamma - t k.
+
+Both start from the nearest sample of a knot-aligned grid (a KD-tree), so a
+point far from the initial guess still converges to the right sheet, and
+both report failure explicitly instead of returning a wrong point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .bspline import BSplineSurface
+
+
+class ProjectionError(ValueError):
+    """Some points do not project; `indices` says which."""
+
+    def __init__(self, message: str, indices: np.ndarray):
+        super().__init__(message)
+        self.indices = indices
+
+
+@dataclass(frozen=True)
+class ClosestResult:
+    uv: np.ndarray        # (N, 2)
+    point: np.ndarray     # (N, 3)
+    distance: np.ndarray  # (N,)
+
+
+@dataclass(frozen=True)
+class AlongResult:
+    uv: np.ndarray        # (N, 2)
+    t: np.ndarray         # (N,)   r(uv) = gamma - t k
+    point: np.ndarray     # (N, 3)
+
+
+def sample_params(surf: BSplineSurface, per_span: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """Parameters of a knot-aligned grid: per_span samples in every knot span."""
+    def one(knots, p):
+        breaks = np.unique(knots[p:len(knots) - p])
+        t = np.linspace(0.0, 1.0, per_span + 1)[:-1]
+        pts = (breaks[:-1, None] + np.diff(breaks)[:, None] * t).ravel()
+        return np.append(pts, breaks[-1])
+    p, q = surf.degree
+    return one(surf.knots_u, p), one(surf.knots_v, q)
+
+
+def _start(surf: BSplineSurface, keys: np.ndarray, project=None, per_span: int = 6):
+    us, vs = sample_params(surf, per_span)
+    grid = surf.grid(us, vs).reshape(-1, 3)
+    if project is not None:
+        grid = project(grid)
+    _, idx = cKDTree(grid).query(keys)
+    iu, iv = np.divmod(idx, len(vs))
+    return np.column_stack([us[iu], vs[iv]])
+
+
+def _clamp(uv: np.ndarray, surf: BSplineSurface) -> np.ndarray:
+    (u0, u1), (v0, v1) = surf.domain
+    return np.column_stack([np.clip(uv[:, 0], u0, u1), np.clip(uv[:, 1], v0, v1)])
+
+
+def closest_point(surf: BSplineSurface, points, uv0=None, *, tol: float = 1e-12,
+                  max_iter: int = 50) -> ClosestResult:
+    """Nearest surface point to each point (Newton on the distance gradient).
+
+    Parameters that reach the domain's edge stay there and the iteration
+    continues along the edge (the minimum of a point beyond the boundary is
+    on the boundary curve).
+    """
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    uv = _start(surf, pts) if uv0 is None else np.array(uv0, dtype=float).reshape(-1, 2)
+    (u0, u1), (v0, v1) = surf.domain
+    lo, hi = np.array([u0, v0]), np.array([u1, v1])
+    span = hi - lo
+    for _ in range(max_iter):
+        d = surf.derivatives(uv[:, 0], uv[:, 1], order=2)
+        r, ru, rv = d[:, 0, 0], d[:, 1, 0], d[:, 0, 1]
+        ruu, ruv, rvv = d[:, 2, 0], d[:, 1, 1], d[:, 0, 2]
+        e = r - pts
+        g = np.column_stack([np.einsum("ij,ij->i", e, ru), np.einsum("ij,ij->i", e, rv)])
+        h = np.empty((len(pts), 2, 2))
+        h[:, 0, 0] = np.einsum("ij,ij->i", ru, ru) + np.einsum("ij,ij->i", e, ruu)
+        h[:, 1, 1] = np.einsum("ij,ij->i", rv, rv) + np.einsum("ij,ij->i", e, rvv)
+        h[:, 0, 1] = h[:, 1, 0] = np.einsum("ij,ij->i", ru, rv) + np.einsum("ij,ij->i", e, ruv)
+        # Active set: a parameter at its bound whose gradient pushes outward is frozen.
+        at_lo, at_hi = uv <= lo, uv >= hi
+        frozen = (at_lo & (g > 0)) | (at_hi & (g < 0))
+        step = _solve_masked(h, g, frozen)
+        # Gauss-Newton fallback where the Hessian is not positive (far points).
+        bad = ~np.isfinite(step).all(axis=1) | (np.einsum("ij,ij->i", step, g) < 0)
+        if bad.any():
+            jtj = np.empty((bad.sum(), 2, 2))
+            jtj[:, 0, 0] = np.einsum("ij,ij->i", ru[bad], ru[bad])
+            jtj[:, 1, 1] = np.einsum("ij,ij->i", rv[bad], rv[bad])
+            jtj[:, 0, 1] = jtj[:, 1, 0] = np.einsum("ij,ij->i", ru[bad], rv[bad])
+            step[bad] = _solve_masked(jtj, g[bad], frozen[bad])
+        step = np.nan_to_num(step)
+        # Limit a step to a quarter of the domain: Newton from a grid start
+        # never needs more, and it keeps wild steps from jumping sheets.
+        step = np.clip(step, -0.25 * span, 0.25 * span)
+        uv = np.clip(uv - step, lo, hi)
+        if np.all(np.abs(step) <= tol * span):
+            break
+    p = surf.evaluate(uv[:, 0], uv[:, 1])
+    return ClosestResult(uv, p, np.linalg.norm(p - pts, axis=1))
+
+
+def _solve_masked(h: np.ndarray, g: np.ndarray, frozen: np.ndarray) -> np.ndarray:
+    """Solve h s = g per point with frozen components held at s = 0."""
+    h = h.copy()
+    g = np.where(frozen, 0.0, g)
+    for k in (0, 1):
+        f = frozen[:, k]
+        h[f, k, :] = 0.0
+        h[f, :, k] = 0.0
+        h[f, k, k] = 1.0
+    det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] * h[:, 1, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s0 = (h[:, 1, 1] * g[:, 0] - h[:, 0, 1] * g[:, 1]) / det
+        s1 = (h[:, 0, 0] * g[:, 1] - h[:, 1, 0] * g[:, 0]) / det
+    return np.column_stack([s0, s1])
+
+
+def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-10,
+                  max_iter: int = 40) -> AlongResult:
+    """Solve r(u, v) = Gamma_i - t_i k for every Gamma_i (the paper's eq. 1).
+
+    Newton on the 3x3 system [r_u  r_v  k] (du, dv, dt) = -(r - Gamma + t k),
+    started from the nearest sample of the surface seen along k.  Raises
+    ProjectionError naming the points whose line misses the surface (the
+    converged parameter would lie outside the domain) or do not converge.
+    """
+    gamma = np.atleast_2d(np.asarray(gamma, dtype=float))
+    k = np.asarray(k, dtype=float)
+    k = k / np.linalg.norm(k)
+    # An orthonormal pair spanning the plane normal to k: the view along k.
+    a = np.array([1.0, 0.0, 0.0]) if abs(k[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(k, a)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(k, e1)
+    plane = np.column_stack([e1, e2])
+    if uv0 is None:
+        uv = _start(surf, gamma @ plane, project=lambda x: x @ plane)
+    else:
+        uv = np.array(uv0, dtype=float).reshape(-1, 2).copy()
+    (u0, u1), (v0, v1) = surf.domain
+    lo, hi = np.array([u0, v0]), np.array([u1, v1])
+    t = (gamma - surf.evaluate(uv[:, 0], uv[:, 1])) @ k
+    scale = surf.scale  # residuals in mm; tol is absolute (mm)
+    outside = np.zeros(len(gamma), dtype=bool)
+    for _ in range(max_iter):
+        d = surf.derivatives(uv[:, 0], uv[:, 1], order=1)
+        res = d[:, 0, 0] - gamma + t[:, None] * k
+        jac = np.stack([d[:, 1, 0], d[:, 0, 1], np.broadcast_to(k, res.shape)], axis=2)
+        with np.errstate(all="ignore"):
+            step = np.linalg.solve(jac, -res[:, :, None])[:, :, 0]
+        step = np.nan_to_num(step)
+        new = uv + step[:, :2]
+        # A point whose iterate keeps leaving the domain is outside the surface
+        # seen along k; clamp and keep going, then judge by the residual.
+        outside = (new < lo - 1e-9 * (hi - lo)).any(axis=1) | (new > hi + 1e-9 * (hi - lo)).any(axis=1)
+        uv = np.clip(new, lo, hi)
+        t = t + step[:, 2]
+        if np.all(np.linalg.norm(res, axis=1) <= tol) and not outside.any():
+            break
+    p = surf.evaluate(uv[:, 0], uv[:, 1])
+    resid = np.linalg.norm(p - gamma + t[:, None] * k, axis=1)
+    failed = (resid > max(1e3 * tol, 1e-9 * scale)) | outside
+    if failed.any():
+        idx = np.flatnonzero(failed)
+        raise ProjectionError(
+            f"{idx.size} point(s) do not project onto the surface along k "
+            f"(first: #{idx[0]}, residual {resid[idx[0]]:.3g} mm)", idx)
+    return AlongResult(uv, t, p)
