@@ -54,12 +54,23 @@ def sample_params(surf: BSplineSurface, per_span: int = 6) -> tuple[np.ndarray, 
 
 
 def _start(surf: BSplineSurface, keys: np.ndarray, project=None, per_span: int = 6):
+    """Nearest sample of a knot-aligned grid, as a Newton start.
+
+    Samples where r_u x r_v vanishes (poles) are left out: Newton cannot
+    leave a point where one tangent is zero, and a pole's neighbour in the
+    grid is as near.
+    """
     us, vs = sample_params(surf, per_span)
-    grid = surf.grid(us, vs).reshape(-1, 3)
+    d = surf.grid_derivatives(us, vs, order=1)
+    grid = d[:, :, 0, 0].reshape(-1, 3)
+    area = np.linalg.norm(np.cross(d[:, :, 1, 0], d[:, :, 0, 1]), axis=2).ravel()
+    keep = np.flatnonzero(area > 1e-9 * surf.scale ** 2)
+    if keep.size == 0:
+        keep = np.arange(grid.shape[0])
     if project is not None:
         grid = project(grid)
-    _, idx = cKDTree(grid).query(keys)
-    iu, iv = np.divmod(idx, len(vs))
+    _, idx = cKDTree(grid[keep]).query(keys)
+    iu, iv = np.divmod(keep[idx], len(vs))
     return np.column_stack([us[iu], vs[iv]])
 
 

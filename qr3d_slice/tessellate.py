@@ -3,8 +3,8 @@
 The grid is knot-aligned (every knot is a grid line, so creases at
 multiple knots are kept exactly) and adaptive per span: a span of
 parameter length h whose curve has second derivative bounded by M deviates
-from its chord by at most M h^2 / 8, so it gets ceil(h sqrt(M / 8 tol))
-segments.  M is estimated from samples across the whole other direction.
+from its chord by at most M h^2 / 8, so it gets ceil(h sqrt(M / 8 (tol/2)))
+segments; each direction gets half of tol.  M is estimated from samples across the whole other direction.
 """
 
 from __future__ import annotations
@@ -59,7 +59,8 @@ def adaptive_params(surf: BSplineSurface, tol: float, direction: int,
     # 1.5x margin: the probes may miss the true maximum inside a span.
     m = 1.5 * m.reshape(len(br) - 1, probe).max(axis=1)
     h = np.diff(br)
-    n = np.clip(np.ceil(h * np.sqrt(m / (8.0 * tol))), 1, max_per_span).astype(int)
+    # Half the tolerance per direction: on a grid the two errors add up.
+    n = np.clip(np.ceil(h * np.sqrt(m / (4.0 * tol))), 1, max_per_span).astype(int)
     pieces = [br[i] + h[i] * np.arange(n[i]) / n[i] for i in range(len(h))]
     return np.append(np.concatenate(pieces), br[-1])
 

@@ -1,0 +1,51 @@
+"""Projection onto surfaces: residuals at the 1e-9 mm level, clear failures."""
+
+import numpy as np
+import pytest
+
+from qr3d_slice.projection import ProjectionError, closest_point, project_along
+from test_bspline import example_surface
+
+
+@pytest.mark.parametrize("name", ["wave", "tablet", "puck"])
+def test_closest_point_recovers_offset_points(name):
+    surf = example_surface(name)
+    rng = np.random.default_rng(3)
+    uv = rng.uniform(0.05, 0.95, (3000, 2))
+    p = surf.evaluate(*uv.T)
+    n = surf.normals(*uv.T)
+    res = closest_point(surf, p + 0.5 * n)
+    assert np.abs(res.distance - 0.5).max() <= 1e-9
+    # The residual of the optimality condition: (r - P) is parallel to n.
+    d = surf.derivatives(*res.uv.T, order=1)
+    e = res.point - (p + 0.5 * n)
+    assert np.abs(np.einsum("ij,ij->i", e, d[:, 1, 0])).max() <= 1e-9 * 100
+    assert np.abs(np.einsum("ij,ij->i", e, d[:, 0, 1])).max() <= 1e-9 * 100
+
+
+def test_closest_point_beyond_the_edge_lands_on_the_boundary():
+    surf = example_surface("wave")  # spans x, y in [-40, 40]
+    res = closest_point(surf, [[60.0, 0.0, 10.0]])
+    assert res.uv[0, 0] in (0.0, 1.0) or res.uv[0, 1] in (0.0, 1.0)
+
+
+@pytest.mark.parametrize("name", ["wave", "tablet"])
+def test_projection_along_direction_residual(name):
+    surf = example_surface(name)
+    rng = np.random.default_rng(4)
+    uv = rng.uniform(0.2, 0.8, (4000, 2))
+    k = np.array([0.05, -0.03, 1.0])
+    k /= np.linalg.norm(k)
+    gamma = surf.evaluate(*uv.T) + rng.uniform(-2, 6, (4000, 1)) * k
+    res = project_along(surf, gamma, k)
+    residual = np.linalg.norm(res.point - (gamma - res.t[:, None] * k), axis=1)
+    assert residual.max() <= 1e-9
+    assert np.abs(res.uv - uv).max() <= 1e-9
+
+
+def test_projection_that_misses_the_surface_fails_clearly():
+    surf = example_surface("wave")
+    gamma = np.array([[0.0, 0.0, 30.0], [100.0, 0.0, 30.0]])
+    with pytest.raises(ProjectionError) as err:
+        project_along(surf, gamma, [0, 0, 1])
+    assert list(err.value.indices) == [1]
