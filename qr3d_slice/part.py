@@ -112,6 +112,10 @@ class QRSpec:
     local_offsets: int = 0
     embedded: dict | None = None        # written by `qr3d embed`; free-form
     symbol_version: int = 0             # the version actually used (resolved)
+    # the code's centre in parameters: qr.at.uv, or qr.at.point projected onto
+    # the surface (by part_checks); center_patch indexes a composite's patches
+    center_uv: tuple[float, float] | None = None
+    center_patch: int = 0
 
     @property
     def modules(self) -> int:
@@ -436,11 +440,13 @@ def _read_qr(r: _Reader, v: Any, surfaces: dict[str, Surface], solid: Slab | Clo
             raise r.fail(path + ("at", "uv"), f"{list(nums)} is outside {where}"
                          f" u in [{u0:g}, {u1:g}], v in [{v0:g}, {v1:g}]")
         at = QRAt(uv=nums)
+        center_uv, center_patch = nums, (s.patch_index(*nums) if isinstance(s, CompositeSurface) else 0)
     else:
         for k, x in enumerate(nums):
             if abs(x) > MAX_COORD:
                 raise r.fail(path + ("at", "point", k), f"|coordinate| must be <= {MAX_COORD:g} mm")
         at = QRAt(point=nums)
+        center_uv, center_patch = None, 0     # found by part_checks.resolve_qr_at
 
     module_mm = v.get("module_mm")
     if module_mm is not None:
@@ -460,7 +466,8 @@ def _read_qr(r: _Reader, v: Any, surfaces: dict[str, Surface], solid: Slab | Clo
         raise e.located(r.file) from None
     return QRSpec(data=data, surface=surf, at=at, ecc=ecc, version=version, module_mm=module_mm,
                   alpha=alpha, rotate_deg=rotate, ob_lim=ob_lim, max_offsets=max_off,
-                  local_offsets=local_off, embedded=embedded, symbol_version=symbol_version)
+                  local_offsets=local_off, embedded=embedded, symbol_version=symbol_version,
+                  center_uv=center_uv, center_patch=center_patch)
 
 
 # ---------------------------------------------------------------- entry points
