@@ -355,7 +355,10 @@ def _read_patch(r: _Reader, v: Any, path: tuple) -> BSplineSurface:
 
 def _read_surface(r: _Reader, v: Any, path: tuple) -> Surface:
     if isinstance(v, dict) and "patches" in v:
-        r.obj(v, path, ("patches",), ())
+        extra = [k for k in v if k != "patches"]
+        if extra:
+            raise r.fail(path + (extra[0],), "a composite surface has only \"patches\";"
+                         " its B-spline fields go in each patch")
         patches = v["patches"]
         if not isinstance(patches, list) or not patches:
             raise r.fail(path + ("patches",), "must be a non-empty array of patches"
