@@ -1,0 +1,376 @@
+"""G-code writer: a PrintPlan -> Marlin 2 G-code for the profile's printer.
+
+The text follows Cura's conventions so common viewers and hosts read it:
+a header (``;FLAVOR:Marlin``, ``;TIME:``, ``;Filament used:``, bounds,
+``;LAYER_COUNT:``), ``;LAYER:n`` before each layer (raft layers negative,
+the part from 0), ``;TYPE:WALL-OUTER|WALL-INNER|SKIN|FILL|SUPPORT|SKIRT``
+before each run of one feature, ``;TIME_ELAPSED:`` after each layer.
+
+Order at the start: M140 / M104 (start heating both), M190 / M109 (wait for
+both), M107 (part fan off), the profile's start G-code, M82 + G92 E0.  No
+E move comes before M109, so the firmware never sees an extrusion below
+``material.min_extrude_c``.  The fan (``material.fan_percent``) comes on
+from the part's second layer.
+
+Extrusion is absolute (M82): a road of width w, height h and length L
+pushes ``w * h * L / (pi d^2 / 4) * material.flow`` mm of filament of
+diameter d.  Travels longer than ``process.retract_min_travel_mm`` that
+leave the layer's region are retracted (``material.retract_mm`` at
+``retract_speed_mm_s``) and lifted by ``process.z_hop_mm``.
+
+Placement: the plan is in the part's XY and the stack's Z (part bottom at
+0, raft below).  ``place`` centres the part's XY bounding box on the bed
+and puts the part's bottom at the raft's top + gap (on the bed without a
+raft); every coordinate is shifted by that (dx, dy, dz), written as
+``;PLACEMENT: dx dy dz`` and returned.  Before a single line is produced the
+writer checks that every move, raft and z-hop included, is inside the
+build volume and that the temperatures are within the printer's limits;
+otherwise it raises QR3DError and writes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TextIO
+
+import numpy as np
+
+from . import __version__
+from .errors import QR3DError
+from .gcode_estimate import move_times
+from .slicer.layer import Layer, PrintPlan, Road, Travel
+
+EDGE_TOL = 1e-6     # mm: a move exactly on the build volume's edge is inside
+FAN_LAYER = 1       # part layer from which the part fan runs
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Part frame -> machine frame: machine = part + (dx, dy, dz)."""
+
+    dx: float
+    dy: float
+    dz: float
+
+    def comment(self) -> str:
+        return f";PLACEMENT: {self.dx:.3f} {self.dy:.3f} {self.dz:.3f}"
+
+
+@dataclass(frozen=True)
+class GcodeStats:
+    layer_count: int            # layers written, raft included
+    raft_layers: int
+    time_s: float               # estimated print time (motion only, no heating)
+    filament_mm: float          # filament pushed (retractions excluded)
+    filament_g: float
+    bounds: tuple[float, float, float, float, float, float]  # extrusion min x y z, max x y z (machine)
+
+
+@dataclass(frozen=True)
+class GcodeResult:
+    text: str | None            # the G-code, or None when it went to ``out``
+    placement: Placement
+    stats: GcodeStats
+
+
+# ---------------------------------------------------------------- placement
+
+def place(plan: PrintPlan, profile) -> Placement:
+    """Centre the part's XY bounds on the bed; its bottom on the raft (or bed)."""
+    x0, y0, z0, x1, y1, _ = plan.part_bounds
+    pr = profile.printer
+    return Placement(dx=pr.bed_x_mm / 2 - (x0 + x1) / 2,
+                     dy=pr.bed_y_mm / 2 - (y0 + y1) / 2,
+                     dz=plan.raft_height - z0)
+
+
+def _plan_points(plan: PrintPlan) -> tuple[np.ndarray, np.ndarray]:
+    """(all XY points of roads and travels, the top z of each layer incl. hop)."""
+    xy, ztop = [], []
+    for lt in plan.layers:
+        hop = 0.0
+        for m in lt.moves:
+            if isinstance(m, Road):
+                xy.append(m.points)
+            else:
+                xy.append(np.vstack([m.start, m.end]))
+                hop = max(hop, m.hop)
+        ztop.append(lt.z + hop)
+    return (np.concatenate(xy) if xy else np.zeros((0, 2))), np.asarray(ztop)
+
+
+def check_plan(plan: PrintPlan, profile, placement: Placement) -> None:
+    """Raise QR3DError unless every move is in the build volume and the
+    temperatures are within the printer's limits."""
+    pr, mat = profile.printer, profile.material
+    if mat.nozzle_c > pr.max_nozzle_c:
+        raise QR3DError(None, "material.nozzle_c",
+                        f"{mat.nozzle_c} C is above the printer's maximum {pr.max_nozzle_c} C")
+    if mat.bed_c > pr.max_bed_c:
+        raise QR3DError(None, "material.bed_c",
+                        f"{mat.bed_c} C is above the printer's maximum {pr.max_bed_c} C")
+    if mat.nozzle_c < mat.min_extrude_c:
+        raise QR3DError(None, "material.nozzle_c",
+                        f"{mat.nozzle_c} C is below the minimum extrusion temperature "
+                        f"{mat.min_extrude_c} C: the firmware would refuse to extrude")
+    if not plan.layers:
+        raise QR3DError(None, "$", "nothing to print: no layers")
+    xy, ztop = _plan_points(plan)
+    if len(xy) == 0:
+        raise QR3DError(None, "$", "nothing to print: no roads")
+    x = xy[:, 0] + placement.dx
+    y = xy[:, 1] + placement.dy
+    zb = min(lt.z - lt.height for lt in plan.layers) + placement.dz
+    zt = float(ztop.max()) + placement.dz
+    box = (float(x.min()), float(y.min()), zb, float(x.max()), float(y.max()), zt)
+    limits = (pr.bed_x_mm, pr.bed_y_mm, pr.height_mm)
+    names = ("printer.bed_x_mm", "printer.bed_y_mm", "printer.height_mm")
+    for axis in range(3):
+        lo, hi = box[axis], box[axis + 3]
+        if lo < -EDGE_TOL or hi > limits[axis] + EDGE_TOL:
+            raise QR3DError(None, names[axis],
+                            f"the print spans {'XYZ'[axis]} {lo:.3f} .. {hi:.3f} mm, outside the "
+                            f"build volume 0 .. {limits[axis]:g} mm (raft and z-hop included)")
+    if zb < -EDGE_TOL:  # pragma: no cover - covered by the axis loop
+        raise QR3DError(None, "printer.height_mm", "the print starts below the bed")
+
+
+# ---------------------------------------------------------------- writer
+
+class _Emitter:
+    """Lines of G-code plus the move table the time estimate runs on."""
+
+    def __init__(self, profile, placement: Placement):
+        self.p = profile
+        self.pl = placement
+        self.lines: list[str] = []
+        self.pos = [math.nan, math.nan, math.nan]  # machine X Y Z (unknown after start G-code)
+        self.e = 0.0
+        self.filament = 0.0
+        self.retracted = False
+        self.feed = None
+        self.rows: list[tuple[float, float, float, float, float]] = []  # target X Y Z E, feed mm/s
+        self.ext_min = np.full(3, np.inf)
+        self.ext_max = np.full(3, -np.inf)
+        d = profile.printer.filament_mm
+        self.e_per_mm3 = profile.material.flow / (math.pi * d * d / 4)
+
+    # -- primitives
+    def _f(self, speed_mm_s: float) -> str:
+        f = round(speed_mm_s * 60.0, 1)
+        if f == self.feed:
+            return ""
+        self.feed = f
+        return f" F{f:g}"
+
+    def _row(self, feed):
+        x, y, z = self.pos
+        self.rows.append((x, y, z, self.e, feed))
+
+    def z_move(self, z: float):
+        if self.pos[2] == z:
+            return
+        speed = self.p.printer.max_feedrate_z_mm_s
+        self.lines.append(f"G0{self._f(speed)} Z{z:.3f}")
+        self.pos[2] = z
+        self._row(speed)
+
+    def travel_xy(self, x: float, y: float):
+        speed = self.p.process.travel_speed_mm_s
+        self.lines.append(f"G0{self._f(speed)} X{x:.3f} Y{y:.3f}")
+        self.pos[0], self.pos[1] = x, y
+        self._row(speed)
+
+    def retract(self):
+        m = self.p.material
+        if self.retracted or m.retract_mm <= 0:
+            return
+        self.e -= m.retract_mm
+        self.lines.append(f"G1{self._f(m.retract_speed_mm_s)} E{self.e:.5f}")
+        self._row(m.retract_speed_mm_s)
+        self.retracted = True
+
+    def unretract(self):
+        m = self.p.material
+        if not self.retracted:
+            return
+        self.e += m.retract_mm
+        self.lines.append(f"G1{self._f(m.retract_speed_mm_s)} E{self.e:.5f}")
+        self._row(m.retract_speed_mm_s)
+        self.retracted = False
+
+    def road(self, road: Road):
+        self.unretract()
+        pts = road.points[1:] + (self.pl.dx, self.pl.dy)
+        seg = np.linalg.norm(np.diff(road.points, axis=0), axis=1)
+        e = self.e + np.cumsum(seg) * (road.width * road.height * self.e_per_mm3)
+        f = self._f(road.speed)
+        z = self.pos[2]
+        lines = [f"G1 X{x:.3f} Y{y:.3f} E{ei:.5f}" for (x, y), ei in zip(pts, e)]
+        if f and lines:
+            lines[0] = "G1" + f + lines[0][2:]
+        self.lines.extend(lines)
+        self.rows.extend((x, y, z, ei, road.speed) for (x, y), ei in zip(pts, e))
+        if len(e):
+            self.filament += e[-1] - self.e
+            self.e = float(e[-1])
+            self.pos[0], self.pos[1] = float(pts[-1, 0]), float(pts[-1, 1])
+            allp = road.points + (self.pl.dx, self.pl.dy)
+            self.ext_min = np.minimum(self.ext_min, [*allp.min(axis=0), z])
+            self.ext_max = np.maximum(self.ext_max, [*allp.max(axis=0), z])
+
+
+def _temperatures(profile) -> list[str]:
+    m = profile.material
+    return [f"M140 S{m.bed_c}", f"M104 S{m.nozzle_c}",
+            f"M190 S{m.bed_c}", f"M109 S{m.nozzle_c}"]
+
+
+def _gcode_block(text: str) -> list[str]:
+    return [ln.rstrip() for ln in text.strip("\n").splitlines()]
+
+
+def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = None,
+                placement: Placement | None = None) -> GcodeResult:
+    """Marlin G-code for ``plan``; returned as text, or written to ``out``.
+
+    ``placement`` defaults to ``place(plan, profile)``.  Raises QR3DError
+    (nothing written) when the print leaves the build volume or the
+    profile's temperatures are out of the printer's range.
+    """
+    placement = placement or place(plan, profile)
+    check_plan(plan, profile, placement)
+    pr, mat, proc = profile.printer, profile.material, profile.process
+    em = _Emitter(profile, placement)
+
+    em.lines += _temperatures(profile)
+    em.lines.append("M107")
+    em.lines += _gcode_block(pr.start_gcode)
+    em.lines += ["M82 ; absolute extrusion", "G92 E0"]
+
+    elapsed_at: list[tuple[int, int]] = []   # (line index, rows so far) per layer end
+    for lt in plan.layers:
+        em.lines.append(f";LAYER:{lt.number}")
+        if lt.number == FAN_LAYER and mat.fan_percent > 0:
+            em.lines.append(f"M106 S{round(255 * mat.fan_percent / 100)}")
+        z = lt.z + placement.dz
+        kind = None
+        first = True
+        for m in lt.moves:
+            if isinstance(m, Travel):
+                if m.retract and not math.isnan(em.pos[0]):  # not before the first road
+                    em.retract()
+                x, y = m.end[0] + placement.dx, m.end[1] + placement.dy
+                if first:
+                    _layer_change(em, z, x, y, m.hop)
+                else:
+                    if m.hop > 0:
+                        em.z_move(z + m.hop)
+                    em.travel_xy(x, y)
+                    em.z_move(z)
+            else:
+                if first:  # a layer that starts where the last one ended
+                    _layer_change(em, z, m.start[0] + placement.dx, m.start[1] + placement.dy, 0.0)
+                t = m.feature.gcode_type
+                if t != kind:
+                    em.lines.append(f";TYPE:{t}")
+                    kind = t
+                em.road(m)
+            first = False
+        elapsed_at.append((len(em.lines), len(em.rows)))
+        em.lines.append("")  # placeholder for ;TIME_ELAPSED:
+    em.retract()
+
+    # time: the first move starts where it ends (the start G-code's position is unknown)
+    rows = np.asarray(em.rows, dtype=float)
+    xyz = _fill_unknown(rows[:, :4])
+    start = xyz[:1]
+    times = move_times(np.vstack([start, xyz]), rows[:, 4], acceleration=pr.acceleration_mm_s2,
+                       max_feedrates=(pr.max_feedrate_x_mm_s, pr.max_feedrate_y_mm_s,
+                                      pr.max_feedrate_z_mm_s, pr.max_feedrate_e_mm_s))
+    cum = np.concatenate([[0.0], np.cumsum(times)])
+    for line_idx, nrows in elapsed_at:
+        em.lines[line_idx] = f";TIME_ELAPSED:{cum[nrows]:.6f}"
+    total = float(cum[-1])
+
+    area = math.pi * pr.filament_mm ** 2 / 4
+    filament_mm = float(em.filament)
+    grams = filament_mm * area / 1000.0 * mat.density_g_cm3
+    bounds = tuple(float(v) for v in (*em.ext_min, *em.ext_max))
+    n_raft = sum(1 for lt in plan.layers if lt.number < 0)
+    part_layers = [lt for lt in plan.layers if lt.number >= 0]
+    layer_h = part_layers[1].height if len(part_layers) > 1 else part_layers[0].height
+    stats = GcodeStats(layer_count=len(plan.layers), raft_layers=n_raft, time_s=total,
+                       filament_mm=filament_mm, filament_g=grams, bounds=bounds)
+
+    header = [
+        ";FLAVOR:Marlin",
+        f";TIME:{int(round(total))}",
+        f";Filament used: {filament_mm / 1000.0:.5f}m",
+        f";Filament mass: {grams:.3f}g",
+        f";Layer height: {layer_h:g}",
+        f";MINX:{bounds[0]:.3f}",
+        f";MINY:{bounds[1]:.3f}",
+        f";MINZ:{bounds[2]:.3f}",
+        f";MAXX:{bounds[3]:.3f}",
+        f";MAXY:{bounds[4]:.3f}",
+        f";MAXZ:{bounds[5]:.3f}",
+        f";TARGET_MACHINE.NAME:{pr.model}",
+        f";Generated with qr3d {__version__}",
+        f";NAME:{_one_line(name)}",
+        f";PROFILE:{_one_line(profile.name)}",
+        f";MATERIAL:{_one_line(mat.name)}",
+        f";NOZZLE_TEMPERATURE:{mat.nozzle_c}",
+        f";BED_TEMPERATURE:{mat.bed_c}",
+        f";LAYER_COUNT:{len(plan.layers)}",
+        f";RAFT_LAYERS:{n_raft}",
+        placement.comment(),
+    ]
+    footer = [";End of Gcode", *_gcode_block(pr.end_gcode)]
+    text = "\n".join(header + em.lines + footer) + "\n"
+    if out is not None:
+        out.write(text)
+        return GcodeResult(None, placement, stats)
+    return GcodeResult(text, placement, stats)
+
+
+def _layer_change(em: _Emitter, z: float, x: float, y: float, hop: float) -> None:
+    """Go to layer height z and to (x, y): up first, down last."""
+    zz = z + hop
+    current = em.pos[2]
+    if math.isnan(current) or zz < current:
+        em.travel_xy(x, y)
+        em.z_move(zz)
+    else:
+        em.z_move(zz)
+        em.travel_xy(x, y)
+    em.z_move(z)
+
+
+def _fill_unknown(xyze: np.ndarray) -> np.ndarray:
+    """Replace the unknown (NaN) coordinates before the first known ones by
+    the first known value (no time is counted for the first positioning)."""
+    out = xyze.copy()
+    for c in range(out.shape[1]):
+        col = out[:, c]
+        bad = np.isnan(col)
+        if bad.all():
+            col[:] = 0.0
+        elif bad.any():
+            first = col[np.argmax(~bad)]
+            col[bad] = first  # NaNs only precede the first move on that axis
+    return out
+
+
+def _one_line(s: str) -> str:
+    return " ".join(str(s).split())
+
+
+def gcode_from_layers(layers: Sequence[Layer], profile, *, name: str, out: TextIO | None = None,
+                      placement: Placement | None = None) -> GcodeResult:
+    """Layers from the slicer -> G-code: ``build_toolpaths`` then ``write_gcode``."""
+    from .slicer.toolpaths import build_toolpaths
+    return write_gcode(build_toolpaths(layers, profile), profile, name=name, out=out,
+                       placement=placement)

@@ -1,0 +1,172 @@
+"""Assemble every layer's roads, in print order, with their travels.
+
+    layers (from the slicer)
+      -> perimeters.generate_perimeters  walls, gap fill, infill area (per island)
+      -> skin.solid_areas                solid / sparse split of each infill area
+      -> infill.skin_lines / sparse_lines hatch segments
+      -> raft.build_raft / build_skirt
+      -> paths.order_paths / with_travels print order, travels, retraction
+      -> PrintPlan                        for gcode.write_gcode
+
+Within a layer the islands are visited nearest-first; within an island the
+order is: outer walls, inner walls (outside in: the grooves' edges are laid
+first, against nothing, so they come out where they were designed), gap
+fill, skin, sparse infill -- each group nearest-neighbour ordered.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+from shapely.geometry import MultiPolygon
+
+from ..errors import QR3DError
+from . import paths
+from .infill import skin_lines, sparse_lines
+from .layer import (Feature, Layer, LayerToolpaths, PrintPlan, Road, as_multipolygon,
+                    polygons)
+from .perimeters import MITRE, Perimeters, generate_perimeters
+from .raft import build_raft, build_skirt, raft_height
+from .skin import solid_areas
+
+INFILL_OVERLAP = 0.15   # x road width: hatch roads reach this far into the innermost wall
+
+
+def feature_speed(feature: Feature, profile, first_layer: bool) -> float:
+    """Print speed (mm/s) of a road of ``feature``."""
+    p = profile.process
+    if first_layer:
+        return p.first_layer_speed_mm_s
+    return {
+        Feature.WALL_OUTER: p.outer_perimeter_speed_mm_s,
+        Feature.WALL_INNER: p.perimeter_speed_mm_s,
+        Feature.GAP_FILL: p.perimeter_speed_mm_s,
+        Feature.SKIN: p.print_speed_mm_s,
+        Feature.FILL: p.infill_speed_mm_s,
+        Feature.SUPPORT: p.print_speed_mm_s,
+        Feature.SKIRT: p.first_layer_speed_mm_s,
+    }[feature]
+
+
+def check_layers(layers: Sequence[Layer]) -> None:
+    if not layers:
+        raise QR3DError(None, "$", "nothing to print: the slicer gave no layers")
+    prev = None
+    for k, layer in enumerate(layers):
+        if not (layer.height > 0 and np.isfinite(layer.z)):
+            raise QR3DError(None, f"layers[{k}]", f"bad layer: z={layer.z!r}, height={layer.height!r}")
+        if prev is not None and layer.z <= prev + 1e-9:
+            raise QR3DError(None, f"layers[{k}]",
+                            f"layers must go up: z={layer.z:g} after z={prev:g}")
+        prev = layer.z
+
+
+def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
+                  profile, layer_number: int, height: float, first_layer: bool,
+                  start) -> tuple[list[Road], np.ndarray]:
+    """The roads of one island in print order, and where they end."""
+    p = profile.process
+    w = p.road_width_mm
+    pos = np.asarray(start, dtype=float)
+    out: list[Road] = []
+
+    def add(feature: Feature, polylines, widths, closed: bool):
+        nonlocal pos
+        if not polylines:
+            return
+        speed = feature_speed(feature, profile, first_layer)
+        order, oriented, pos = paths.order_paths(polylines, [closed] * len(polylines), pos)
+        out.extend(Road(xy, widths[i], height, feature, speed, closed=closed)
+                   for i, xy in zip(order, oriented))
+
+    for depth, loops in enumerate(per.walls):
+        feature = Feature.WALL_OUTER if depth == 0 else Feature.WALL_INNER
+        add(feature, list(loops), [w] * len(loops), True)
+    if per.gap_fill:
+        add(Feature.GAP_FILL, [xy for xy, _ in per.gap_fill], [wd for _, wd in per.gap_fill], False)
+    inset = -(0.5 - INFILL_OVERLAP) * w
+    for feature, area in ((Feature.SKIN, solid), (Feature.FILL, sparse)):
+        area = as_multipolygon(area)
+        if area.is_empty:
+            continue
+        clip = as_multipolygon(area.buffer(inset, **MITRE))
+        if feature is Feature.SKIN:
+            segs = skin_lines(clip, w, layer_number)
+        else:
+            segs = sparse_lines(clip, w, p.infill_density, p.infill_pattern,
+                                p.infill_angle_deg, layer_number)
+        add(feature, list(segs), [w] * len(segs), False)
+    return out, pos
+
+
+def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
+                sparse: MultiPolygon, profile, start, *, first: bool = False,
+                extra_first: Sequence[Road] = ()) -> tuple[LayerToolpaths, np.ndarray]:
+    """One part layer's toolpaths (islands nearest-first) and its end position;
+    ``first``: the part's first layer (first-layer speed)."""
+    region = as_multipolygon(layer.region)
+    pos = np.asarray(start, dtype=float)
+    roads: list[Road] = []
+    if extra_first:  # the skirt
+        order, oriented, pos = paths.order_paths([r.points for r in extra_first],
+                                                 [r.closed for r in extra_first], pos)
+        roads += [Road(xy, extra_first[i].width, extra_first[i].height, extra_first[i].feature,
+                       extra_first[i].speed, closed=extra_first[i].closed)
+                  for i, xy in zip(order, oriented)]
+    islands = polygons(region)
+    entries = [np.asarray(isl.exterior.coords)[:-1] for isl in islands]
+    for k in paths.order_islands(entries, pos):
+        isl = islands[k]
+        per = perims[k]
+        s_k = solid.intersection(isl) if not solid.is_empty else solid
+        f_k = sparse.intersection(isl) if not sparse.is_empty else sparse
+        r, pos = _island_roads(per, s_k, f_k, profile=profile, layer_number=layer.index,
+                               height=layer.height, first_layer=first, start=pos)
+        roads += r
+    p = profile.process
+    moves = paths.with_travels(roads, region, start, retract_min=p.retract_min_travel_mm,
+                               z_hop=p.z_hop_mm)
+    return LayerToolpaths(layer.index, layer.z, layer.height, tuple(moves), region), pos
+
+
+def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
+    """Every layer's toolpaths, raft first, in the stack frame (part bottom z=0)."""
+    check_layers(layers)
+    p = profile.process
+    w = p.road_width_mm
+    regions = [as_multipolygon(layer.region) for layer in layers]
+    if all(r.is_empty for r in regions):
+        raise QR3DError(None, "$", "nothing to print: every layer is empty")
+
+    perims = [[generate_perimeters(isl, w, p.perimeters) for isl in polygons(r)] for r in regions]
+    infill_areas = [as_multipolygon(shapely.union_all([pp.infill_area for pp in per]))
+                    if per else MultiPolygon() for per in perims]
+    split = solid_areas(regions, infill_areas, top_layers=p.top_layers,
+                        bottom_layers=p.bottom_layers, width=w)
+
+    first_region = next(r for r in regions if not r.is_empty)
+    x0, y0, x1, y1 = shapely.union_all(regions).bounds
+    pos = np.array([x0, y0])
+    out: list[LayerToolpaths] = []
+    for raft_layer in build_raft(first_region, profile):
+        rs = list(raft_layer.roads)
+        order, oriented, end = paths.order_paths([r.points for r in rs], [r.closed for r in rs], pos)
+        roads = [Road(xy, rs[i].width, rs[i].height, rs[i].feature, rs[i].speed, rs[i].closed)
+                 for i, xy in zip(order, oriented)]
+        moves = paths.with_travels(roads, raft_layer.footprint, pos,
+                                   retract_min=p.retract_min_travel_mm, z_hop=p.z_hop_mm)
+        out.append(LayerToolpaths(raft_layer.number, raft_layer.z, raft_layer.height,
+                                  tuple(moves), raft_layer.footprint))
+        pos = end
+    skirt = build_skirt(first_region, profile, layers[0].height)
+    for i, layer in enumerate(layers):
+        solid, sparse = split[i]
+        lt, pos = build_layer(layer, perims[i], solid, sparse, profile, pos, first=i == 0,
+                              extra_first=skirt if i == 0 else ())
+        out.append(lt)
+    zmin = min(layer.z_bottom for layer in layers)
+    zmax = max(layer.z for layer in layers)
+    return PrintPlan(layers=tuple(out), part_bounds=(x0, y0, zmin, x1, y1, zmax),
+                     raft_height=raft_height(profile))
