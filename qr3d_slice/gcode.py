@@ -279,9 +279,10 @@ def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = Non
                     kind = t
                 em.road(m)
             first = False
+        if lt is plan.layers[-1]:
+            em.retract()  # the end G-code starts from a retracted nozzle
         elapsed_at.append((len(em.lines), len(em.rows)))
         em.lines.append("")  # placeholder for ;TIME_ELAPSED:
-    em.retract()
 
     # time: the first move starts where it ends (the start G-code's position is unknown)
     rows = np.asarray(em.rows, dtype=float)

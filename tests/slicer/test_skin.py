@@ -1,0 +1,55 @@
+"""Top / bottom skin: exactly where a layer is not covered above or below."""
+
+import pytest
+import shapely
+from shapely.geometry import box
+
+from qr3d_slice.slicer.layer import as_multipolygon
+from qr3d_slice.slicer.skin import solid_areas
+
+W = 0.4
+
+
+def split(regions, top=2, bottom=2):
+    regions = [as_multipolygon(r) for r in regions]
+    return solid_areas(regions, regions, top_layers=top, bottom_layers=bottom, width=W)
+
+
+def test_box_is_solid_top_and_bottom_only():
+    out = split([box(0, 0, 10, 10)] * 8, top=3, bottom=2)
+    solid = [s.area for s, _ in out]
+    assert solid[:2] == pytest.approx([100.0] * 2)
+    assert solid[2:5] == pytest.approx([0.0] * 3)
+    assert solid[5:] == pytest.approx([100.0] * 3)
+    for s, f in out:                               # a partition of the infill area
+        assert s.area + f.area == pytest.approx(100.0)
+
+
+def test_step_gets_top_skin_where_uncovered():
+    big, small = box(0, 0, 20, 10), box(0, 0, 10, 10)
+    out = split([big] * 4 + [small] * 4, top=2, bottom=2)
+    solid, sparse = out[3]                         # last big layer, under the step
+    assert solid.covers(box(10.5, 0.5, 19.5, 9.5))  # the uncovered half is solid
+    assert sparse.area > 30                        # the covered half stays sparse
+    s2, _ = out[1]
+    assert s2.area == pytest.approx(200.0)         # bottom layers: all solid
+    assert out[5][0].area == pytest.approx(0.0)    # covered above and below
+    assert out[6][0].area == pytest.approx(100.0)  # the part's top 2 layers
+
+
+def test_groove_floors_are_solid():
+    plate = box(0, 0, 20, 20)
+    grooves = shapely.union_all([box(2 + 4 * i, 2 + 4 * j, 4 + 4 * i, 4 + 4 * j)
+                                 for i in range(4) for j in range(4)])
+    grooved = plate.difference(grooves)
+    regions = [plate] * 6 + [grooved] * 3
+    out = split(regions, top=2, bottom=2)
+    floor, _ = out[5]                              # right under the grooves
+    assert floor.covers(grooves.buffer(-1e-6))
+    deep, _ = out[3]                               # two layers further down: sparse
+    assert deep.area == pytest.approx(0.0)
+
+
+def test_no_skin_settings():
+    out = split([box(0, 0, 5, 5)] * 3, top=0, bottom=0)
+    assert all(s.is_empty for s, _ in out)
