@@ -134,9 +134,13 @@ def loads_strict(data: bytes | str, *, file: str = "<json>") -> dict:
             return mark(f"number {_short(s)} overflows a double")
         return v
 
+    # the C scanner's own float/int are much faster than Python hooks; use
+    # the hooks only when the text might hold an overflowing number
+    number_hooks = {"parse_float": parse_float, "parse_int": parse_int} \
+        if _maybe_huge_number(raw) else {}
     try:
         doc = json.loads(text, object_pairs_hook=pairs, parse_constant=parse_constant,
-                         parse_float=parse_float, parse_int=parse_int)
+                         **number_hooks)
     except json.JSONDecodeError as e:
         raise QR3DError(file, "$", f"invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
     except RecursionError:  # not reached after the depth check; belt and braces
@@ -169,27 +173,43 @@ def _line_col(raw: bytes, offset: int) -> tuple[int, int]:
 
 # A JSON string: quote, then runs of plain characters or escapes, quote.
 _STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
+_BRACKET_STEP = np.zeros(256, dtype=np.int32)
+_BRACKET_STEP[[ord("["), ord("{")]] = 1
+_BRACKET_STEP[[ord("]"), ord("}")]] = -1
+# text that may hold a number overflowing a double: a 3-digit exponent or a
+# very long digit run; only then are the (slow, per-number) hooks needed
+_BIG_EXPONENT = re.compile(rb"[eE][+-]?0*[1-9][0-9]{2,}")
+_DIGITS_TO_1 = bytes(0x31 if 0x30 <= c <= 0x39 else 0x30 for c in range(256))
 
 
 def _check_depth(raw: bytes, text: str, file: str) -> None:
     """Refuse nesting deeper than MAX_DEPTH, counting brackets outside strings."""
     b = np.frombuffer(raw, dtype=np.uint8)
-    opens = (b == ord("[")) | (b == ord("{"))
-    if np.count_nonzero(opens) <= MAX_DEPTH:
-        return                                  # cannot be too deep: the common case
-    delta = opens.astype(np.int8) - ((b == ord("]")) | (b == ord("}"))).astype(np.int8)
-    # zero out brackets inside strings: +1 at each string start, -1 past its end
+    pos = np.flatnonzero(_BRACKET_STEP[b])      # where the brackets are
+    if np.count_nonzero(_BRACKET_STEP[b[pos]] > 0) <= MAX_DEPTH:
+        return                                  # too few openings to be too deep
+    step = _BRACKET_STEP[b[pos]]
+    # brackets inside strings do not count: find the string around each one
     spans = np.array([m.span() for m in _STRING.finditer(raw)], dtype=np.int64).reshape(-1, 2)
     if len(spans):
-        inside = np.zeros(len(b) + 1, dtype=np.int8)
-        inside[spans[:, 0]] += 1
-        inside[spans[:, 1]] -= 1
-        delta[np.cumsum(inside[:-1], dtype=np.int32) > 0] = 0
-    depth = np.cumsum(delta, dtype=np.int32)
+        k = np.searchsorted(spans[:, 0], pos, side="right") - 1
+        inside = (k >= 0) & (pos < spans[np.maximum(k, 0), 1])
+        step = np.where(inside, 0, step)
+    depth = np.cumsum(step, dtype=np.int32)
     too_deep = np.flatnonzero(depth > MAX_DEPTH)
     if len(too_deep):
-        line, col = _line_col(raw, int(too_deep[0]))
+        line, col = _line_col(raw, int(pos[too_deep[0]]))
         raise QR3DError(file, "$", f"nesting deeper than {MAX_DEPTH} at line {line}, column {col}")
+
+
+def _maybe_huge_number(raw: bytes) -> bool:
+    """Could the text hold a number that overflows a double?  True for a
+    3-digit exponent or a run of 300 digits (strings included: a false alarm
+    only costs the slow, exact hooks)."""
+    if _BIG_EXPONENT.search(raw):
+        return True
+    # digits -> "1", all else -> "0"; bytes.find is fast C
+    return b"1" * 300 in raw.translate(_DIGITS_TO_1)
 
 
 def _raise_marked(doc: Any, file: str) -> None:
