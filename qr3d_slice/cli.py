@@ -209,6 +209,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except QR3DError as e:
         print(f"qr3d: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # the reader went away (qr3d ... | head): stop quietly, and keep the
+        # interpreter from complaining when it flushes stdout at exit
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_OK
     except OSError as e:
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         print(f"qr3d: error: {where}{e.strerror or e}", file=sys.stderr)
