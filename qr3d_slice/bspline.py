@@ -394,3 +394,44 @@ def _rational_derivatives(skl: np.ndarray) -> np.ndarray:
                     s -= comb(k, i) * comb(l, j) * w[:, i, j, None] * out[:, k - i, l - j]
             out[:, k, l] = s / w[:, 0, 0, None]
     return out
+
+
+def basis_rows(surf: BSplineSurface, u, v, order: int = 0):
+    """Sparse (N, nu*nv) matrices of the surface's (rational) basis R_ij at
+    scattered (u, v), and with order=1 also dR/du and dR/dv.
+
+    For a scalar field on the net, f(u, v) = R @ f_ij: the embedding's
+    groove depth D(u, v) = sum R_ij d_ij is one sparse product per step.
+    """
+    from scipy.sparse import csr_matrix
+
+    u = np.atleast_1d(np.asarray(u, float))
+    v = np.atleast_1d(np.asarray(v, float))
+    p, q = surf.degree
+    nu, nv = surf.shape
+    su, sv = find_span(surf.knots_u, p, u), find_span(surf.knots_v, q, v)
+    bu = basis_derivatives(surf.knots_u, p, u, su, order)
+    bv = basis_derivatives(surf.knots_v, q, v, sv, order)
+    iu = su[:, None] - p + np.arange(p + 1)
+    iv = sv[:, None] - q + np.arange(q + 1)
+    cols = (iu[:, :, None] * nv + iv[:, None, :]).reshape(len(u), -1)
+    w = (surf.weights if surf.rational else np.ones(surf.shape))[iu[:, :, None], iv[:, None, :]]
+    n00 = np.einsum("na,nb->nab", bu[:, 0], bv[:, 0]) * w
+    big_w = n00.sum(axis=(1, 2))
+    mats = [n00 / big_w[:, None, None]]
+    if order >= 1:
+        for nu_k, nv_k in ((bu[:, 1], bv[:, 0]), (bu[:, 0], bv[:, 1])):
+            nd = np.einsum("na,nb->nab", nu_k, nv_k) * w
+            wd = nd.sum(axis=(1, 2))
+            mats.append((nd - mats[0] * wd[:, None, None]) / big_w[:, None, None])
+    rows = np.repeat(np.arange(len(u)), (p + 1) * (q + 1))
+    out = [csr_matrix((m.reshape(-1), (rows, cols.reshape(-1))), shape=(len(u), nu * nv))
+           for m in mats]
+    return out[0] if order == 0 else tuple(out)
+
+
+def greville(knots: np.ndarray, p: int) -> np.ndarray:
+    """Greville abscissae: the parameter each control point sits over."""
+    n = len(knots) - p - 1
+    idx = np.arange(n)[:, None] + np.arange(1, p + 1)
+    return knots[idx].mean(axis=1)

@@ -28,6 +28,7 @@ from .errors import QR3DError
 COMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("check a part file and print a summary", "qr3d_slice.cli:validate"),
     "profiles": ("list the bundled profiles, or show one resolved", "qr3d_slice.cli:profiles"),
+    "embed": ("groove the part's QR code into its surface", "qr3d_slice.embed.cli:embed_cmd"),
 }
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130

@@ -142,13 +142,14 @@ def _solve_masked(h: np.ndarray, g: np.ndarray, frozen: np.ndarray) -> np.ndarra
 
 
 def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-10,
-                  max_iter: int = 40) -> AlongResult:
+                  max_iter: int = 40, strict: bool = True) -> AlongResult:
     """Solve r(u, v) = Gamma_i - t_i k for every Gamma_i (the paper's eq. 1).
 
     Newton on the 3x3 system [r_u  r_v  k] (du, dv, dt) = -(r - Gamma + t k),
     started from the nearest sample of the surface seen along k.  Raises
     ProjectionError naming the points whose line misses the surface (the
-    converged parameter would lie outside the domain) or do not converge.
+    converged parameter would lie outside the domain) or do not converge;
+    with strict=False those points get NaN instead.
     """
     gamma = np.atleast_2d(np.asarray(gamma, dtype=float))
     k = np.asarray(k, dtype=float)
@@ -172,23 +173,36 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
         d = surf.derivatives(uv[:, 0], uv[:, 1], order=1)
         res = d[:, 0, 0] - gamma + t[:, None] * k
         jac = np.stack([d[:, 1, 0], d[:, 0, 1], np.broadcast_to(k, res.shape)], axis=2)
-        with np.errstate(all="ignore"):
-            step = np.linalg.solve(jac, -res[:, :, None])[:, :, 0]
-        step = np.nan_to_num(step)
+        step = np.nan_to_num(_solve3(jac, -res))
         new = uv + step[:, :2]
         # A point whose iterate keeps leaving the domain is outside the surface
         # seen along k; clamp and keep going, then judge by the residual.
         outside = (new < lo - 1e-9 * (hi - lo)).any(axis=1) | (new > hi + 1e-9 * (hi - lo)).any(axis=1)
         uv = np.clip(new, lo, hi)
         t = t + step[:, 2]
-        if np.all(np.linalg.norm(res, axis=1) <= tol) and not outside.any():
+        if np.all((np.linalg.norm(res, axis=1) <= tol) | outside):
             break
     p = surf.evaluate(uv[:, 0], uv[:, 1])
     resid = np.linalg.norm(p - gamma + t[:, None] * k, axis=1)
     failed = (resid > max(1e3 * tol, 1e-9 * scale)) | outside
-    if failed.any():
+    if failed.any() and not strict:
+        uv[failed], t[failed], p[failed] = np.nan, np.nan, np.nan
+    elif failed.any():
         idx = np.flatnonzero(failed)
         raise ProjectionError(
             f"{idx.size} point(s) do not project onto the surface along k "
             f"(first: #{idx[0]}, residual {resid[idx[0]]:.3g} mm)", idx)
     return AlongResult(uv, t, p)
+
+
+def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched 3x3 solve by Cramer's rule; NaN where the system is singular
+    (a tangent vanishes at a pole), which the caller treats as no step."""
+    c0, c1, c2 = a[:, :, 0], a[:, :, 1], a[:, :, 2]
+    det = np.einsum("ij,ij->i", c0, np.cross(c1, c2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x0 = np.einsum("ij,ij->i", b, np.cross(c1, c2)) / det
+        x1 = np.einsum("ij,ij->i", c0, np.cross(b, c2)) / det
+        x2 = np.einsum("ij,ij->i", c0, np.cross(c1, b)) / det
+    return np.column_stack([x0, x1, x2])
+
