@@ -113,7 +113,8 @@ def with_travels(roads: Sequence[Road], region, start, *, retract_min: float,
     if not roads:
         return moves
     starts = np.array([r.start for r in roads])
-    prev = np.vstack([np.asarray(start, dtype=float)[:2], [r.end for r in roads[:-1]]])
+    prev = np.vstack([np.asarray(start, dtype=float)[:2],
+                      np.array([r.end for r in roads[:-1]], dtype=float).reshape(-1, 2)])
     lengths = np.hypot(*(starts - prev).T)
     need = lengths > 1e-6
     retract = np.zeros(len(roads), dtype=bool)

@@ -16,8 +16,11 @@ whose width follows the gap's local width, between ``MIN_GAP`` and
 ``MAX_GAP`` road widths.  A road never leaves the region: its half-width is
 at most the distance from its centreline to the gap's edge.
 
-The area inside the innermost wall's inner edge is handed on for infill;
-parts of it narrower than one road go to gap fill too.
+The area inside the innermost wall's inner edge is handed on for infill,
+except its parts narrower than ``MIN_HATCH`` road widths (the 0.8 mm left
+inside the walls of a 2.4 mm white area of a QR code): hatching those
+leaves triangles unfilled at every line end, so they get concentric loops
+(and gap fill) to their middle instead.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from shapely.geometry import MultiPolygon
 from .layer import as_multipolygon
 
 MIN_LOOP = 0.5     # eroded parts thinner than this x w get no wall loop
+MIN_HATCH = 6.0    # infill parts narrower than this x w are filled by concentric loops
 MIN_GAP = 0.6      # gap fill roads: at least this x w wide ...
 MAX_GAP = 1.6      # ... at most this x w
 WIDTH_STEP = 0.02  # gap-fill widths are rounded to this (mm) to make whole roads
@@ -45,6 +49,7 @@ class Perimeters:
     walls: tuple[tuple[np.ndarray, ...], ...]   # walls[depth] = closed loops (N, 2), last == first
     gap_fill: tuple[tuple[np.ndarray, float], ...]  # (polyline (N, 2), width mm)
     infill_area: MultiPolygon                   # inside the innermost wall's inner edge
+    narrow_loops: tuple[np.ndarray, ...] = ()   # concentric fill of parts too narrow to hatch
 
 
 def opening(geom, r: float):
@@ -70,13 +75,14 @@ def loops_of(geom) -> list[np.ndarray]:
     return out
 
 
-def generate_perimeters(region, width: float, count: int) -> Perimeters:
-    """Walls, gap fill and infill area of ``region`` (usually one island)."""
-    w = float(width)
-    region = as_multipolygon(region)
+def concentric_loops(area, w: float, count: int):
+    """Up to ``count`` concentric loops inside ``area``.
+
+    Returns (loops per depth, the gaps they cannot reach, what is left
+    inside the last loop's inner edge)."""
     walls: list[tuple[np.ndarray, ...]] = []
     gaps = []
-    last = region  # area still to fill; its edge is the previous wall's inner edge
+    last = as_multipolygon(area)  # still to fill; its edge is the previous loop's inner edge
     for _ in range(count):
         if last.is_empty:
             break
@@ -89,13 +95,31 @@ def generate_perimeters(region, width: float, count: int) -> Perimeters:
         gaps.append(last.difference(centre.buffer(w / 2, quad_segs=8)))
         walls.append(tuple(loops_of(centre)))
         last = as_multipolygon(centre.buffer(-w / 2, **MITRE))
-    infill = as_multipolygon(opening(last, 0.5 * w))
-    if not last.is_empty:
-        gaps.append(last.difference(infill))
+    return walls, gaps, last
+
+
+def generate_perimeters(region, width: float, count: int) -> Perimeters:
+    """Walls, gap fill and infill area of ``region`` (usually one island)."""
+    w = float(width)
+    walls, gaps, last = concentric_loops(region, w, count)
+    narrow_loops: list[np.ndarray] = []
+    if count > 0 and not last.is_empty:
+        # parts too narrow to hatch well get concentric loops to their middle
+        infill = as_multipolygon(opening(last, MIN_HATCH * w / 2))
+        narrow = as_multipolygon(last.difference(infill))
+        if not narrow.is_empty:
+            loops, more_gaps, rest = concentric_loops(narrow, w, int(MIN_HATCH) + 2)
+            narrow_loops = [loop for depth in loops for loop in depth]
+            gaps += more_gaps + ([rest] if not rest.is_empty else [])
+    else:
+        infill = as_multipolygon(opening(last, 0.5 * w))
+        if not last.is_empty:
+            gaps.append(last.difference(infill))
     gap_area = as_multipolygon(opening(shapely.union_all(gaps), MIN_GAP * w / 2 * 0.999)) \
         if gaps else MultiPolygon()
     fill = tuple(gap_fill_roads(gap_area, MIN_GAP * w, MAX_GAP * w)) if not gap_area.is_empty else ()
-    return Perimeters(walls=tuple(walls), gap_fill=fill, infill_area=infill)
+    return Perimeters(walls=tuple(walls), gap_fill=fill, infill_area=infill,
+                      narrow_loops=tuple(narrow_loops))
 
 
 # ---------------------------------------------------------------- gap fill

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
-from .infill import hatch
+from .infill import hatch_paths
 from .layer import Feature, Road, as_multipolygon
 from .perimeters import MITRE, loops_of
 
@@ -83,14 +83,14 @@ def build_raft(first_region, profile) -> list[RaftLayer]:
             roads += [Road(loop, wb, h, Feature.SUPPORT, speed, closed=True)
                       for loop in loops_of(centre)]
             inner = as_multipolygon(centre.buffer(-wb / 2, **MITRE))
-            segs = hatch(inner, BASE_SPACING * wb, 0.0, min_length=wb)
+            segs = hatch_paths(inner, BASE_SPACING * wb, 0.0, min_length=wb)
         else:
             wk = w
             speed = p.first_layer_speed_mm_s if k == 0 else p.print_speed_mm_s
             from_top = p.raft_layers - 1 - k
             angle = -45.0 if from_top % 2 == 0 else 45.0
             inner = as_multipolygon(area.buffer(-wk / 2, **MITRE))
-            segs = hatch(inner, wk, angle, min_length=wk)
+            segs = hatch_paths(inner, wk, angle, min_length=wk)
             wb = wk
         roads += [Road(s, wb, h, Feature.SUPPORT, speed) for s in segs]
         layers.append(RaftLayer(number=k - p.raft_layers, z=z, height=h,

@@ -3,15 +3,16 @@
     layers (from the slicer)
       -> perimeters.generate_perimeters  walls, gap fill, infill area (per island)
       -> skin.solid_areas                solid / sparse split of each infill area
-      -> infill.skin_lines / sparse_lines hatch segments
+      -> infill.skin_lines / sparse_lines zigzag hatch polylines
       -> raft.build_raft / build_skirt
       -> paths.order_paths / with_travels print order, travels, retraction
       -> PrintPlan                        for gcode.write_gcode
 
 Within a layer the islands are visited nearest-first; within an island the
 order is: outer walls, inner walls (outside in: the grooves' edges are laid
-first, against nothing, so they come out where they were designed), gap
-fill, skin, sparse infill -- each group nearest-neighbour ordered.
+first, against nothing, so they come out where they were designed), the
+concentric loops of narrow parts, gap fill, skin (an outline loop, then
+zigzag lines), sparse infill -- each group nearest-neighbour ordered.
 """
 
 from __future__ import annotations
@@ -31,7 +32,10 @@ from .perimeters import MITRE, Perimeters, generate_perimeters
 from .raft import build_raft, build_skirt, raft_height
 from .skin import solid_areas
 
-INFILL_OVERLAP = 0.15   # x road width: hatch roads reach this far into the innermost wall
+INFILL_OVERLAP = 0.15   # x road width: sparse infill reaches this far into the wall around it
+SKIN_OVERLAP = 0.3      # x road width: skin lines reach this far into the skin's outline
+                        # (their round ends leave notches along the edge otherwise)
+SKIN_WALLS = 1          # loops around each skin area (Cura's "extra skin wall count")
 
 
 def feature_speed(feature: Feature, profile, first_layer: bool) -> float:
@@ -84,14 +88,29 @@ def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
     for depth, loops in enumerate(per.walls):
         feature = Feature.WALL_OUTER if depth == 0 else Feature.WALL_INNER
         add(feature, list(loops), [w] * len(loops), True)
+    if per.narrow_loops:
+        add(Feature.WALL_INNER, list(per.narrow_loops), [w] * len(per.narrow_loops), True)
     if per.gap_fill:
         add(Feature.GAP_FILL, [xy for xy, _ in per.gap_fill], [wd for _, wd in per.gap_fill], False)
-    inset = -(0.5 - INFILL_OVERLAP) * w
     for feature, area in ((Feature.SKIN, solid), (Feature.FILL, sparse)):
         area = as_multipolygon(area)
         if area.is_empty:
             continue
-        clip = as_multipolygon(area.buffer(inset, **MITRE))
+        if feature is Feature.SKIN:
+            # an outline first (it fills the corners and edges that the round
+            # ends of hatch lines leave notched); parts too narrow to hatch
+            # are filled concentrically, like the island's own narrow parts
+            sk = generate_perimeters(area, w, SKIN_WALLS)
+            loops = [loop for depth in sk.walls for loop in depth] + list(sk.narrow_loops)
+            add(feature, loops, [w] * len(loops), True)
+            if sk.gap_fill:
+                add(Feature.GAP_FILL, [xy for xy, _ in sk.gap_fill],
+                    [wd for _, wd in sk.gap_fill], False)
+            area = sk.infill_area
+            if area.is_empty:
+                continue
+        overlap = SKIN_OVERLAP if feature is Feature.SKIN else INFILL_OVERLAP
+        clip = as_multipolygon(area.buffer(-(0.5 - overlap) * w, **MITRE))
         if feature is Feature.SKIN:
             segs = skin_lines(clip, w, layer_number)
         else:

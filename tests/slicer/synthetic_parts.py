@@ -48,6 +48,30 @@ def holed_plate(n: int = 6, m: float = MODULE, margin_modules: int = 1):
     return region, holes, white
 
 
+def random_modules(k: int = 15, margin_modules: int = 2, seed: int = 0, m: float = MODULE):
+    """A QR-like plate: k x k random modules (half of them grooves) inside a
+    white border.  Returns (region, holes, white_cells); diagonal contacts,
+    isolated pillars, L-shapes and wide white areas all occur."""
+    rng = np.random.default_rng(seed)
+    black = rng.random((k, k)) < 0.5
+    n = k + 2 * margin_modules
+    holes, white = [], []
+    for i in range(n):
+        for j in range(n):
+            cell = box(i * m, j * m, (i + 1) * m, (j + 1) * m)
+            a, b = i - margin_modules, j - margin_modules
+            is_hole = 0 <= a < k and 0 <= b < k and black[a, b]
+            (holes if is_hole else white).append(cell)
+    region = as_multipolygon(box(0, 0, n * m, n * m).difference(shapely.union_all(holes)))
+    return region, holes, white
+
+
+def grooved_layers(profile, region, *, base=1.4, depth=0.56):
+    """A plate whose top ``depth`` is ``region`` (grooves) and solid below."""
+    full = as_multipolygon(box(*region.bounds))
+    return stack(profile, base + depth, lambda z: region if z > base else full)
+
+
 def qr_part_layers(profile, *, n=5, base=1.4, depth=0.56):
     """A plate ``base + depth`` tall whose top ``depth`` has the holed grid
     (grooves); below it is solid.  Returns (layers, holes, white_cells)."""

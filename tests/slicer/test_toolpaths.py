@@ -8,8 +8,8 @@ from shapely.geometry import box
 from qr3d_slice.errors import QR3DError
 from qr3d_slice.slicer.layer import Feature, Layer, Travel, as_multipolygon
 from qr3d_slice.slicer.toolpaths import build_toolpaths
-from synthetic_parts import (box_layers, cell_coverage, cylinder_layers, pixels_in,
-                             qr_part_layers, road_area, stack)
+from synthetic_parts import (box_layers, cell_coverage, cylinder_layers, grooved_layers,
+                             pixels_in, qr_part_layers, random_modules, road_area, stack)
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +86,19 @@ def test_qr_grooves_stay_open_and_walls_are_printed(profile, qr_plan):
         assert all(pixels_in(area, h, 0.02) == 0 for h in holes), lt.number
         cover = np.array([cell_coverage(area, c) for c in white])
         assert cover.min() >= 0.9, (lt.number, cover.min())
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_random_qr_pattern_survives(profile, seed):
+    region, holes, white = random_modules(13, seed=seed)
+    layers = grooved_layers(profile, region)
+    plan = build_toolpaths(layers, profile)
+    lt = next(lt for layer, lt in zip(layers, plan.part_layers) if layer.region is region)
+    area = road_area(lt.roads)
+    assert area.difference(region.buffer(0.01)).area < 1e-3
+    assert all(pixels_in(area, h, 0.02) == 0 for h in holes)
+    cover = np.array([cell_coverage(area, c) for c in white])
+    assert cover.min() >= 0.9, cover.min()
 
 
 def test_groove_floors_are_solid_skin(profile, qr_plan):
