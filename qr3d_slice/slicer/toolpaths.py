@@ -121,10 +121,14 @@ def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
 
 
 def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
-                sparse: MultiPolygon, profile, start, *, first: bool = False,
+                sparse: MultiPolygon, profile, start, *, number: int | None = None,
                 extra_first: Sequence[Road] = ()) -> tuple[LayerToolpaths, np.ndarray]:
-    """One part layer's toolpaths (islands nearest-first) and its end position;
-    ``first``: the part's first layer (first-layer speed)."""
+    """One part layer's toolpaths (islands nearest-first) and its end position.
+
+    ``number``: the layer's place in the part (0 = first, printed at the
+    first-layer speed); defaults to ``layer.index``."""
+    number = layer.index if number is None else number
+    first = number == 0
     region = as_multipolygon(layer.region)
     pos = np.asarray(start, dtype=float)
     roads: list[Road] = []
@@ -141,13 +145,13 @@ def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
         per = perims[k]
         s_k = solid.intersection(isl) if not solid.is_empty else solid
         f_k = sparse.intersection(isl) if not sparse.is_empty else sparse
-        r, pos = _island_roads(per, s_k, f_k, profile=profile, layer_number=layer.index,
+        r, pos = _island_roads(per, s_k, f_k, profile=profile, layer_number=number,
                                height=layer.height, first_layer=first, start=pos)
         roads += r
     p = profile.process
     moves = paths.with_travels(roads, region, start, retract_min=p.retract_min_travel_mm,
                                z_hop=p.z_hop_mm)
-    return LayerToolpaths(layer.index, layer.z, layer.height, tuple(moves), region), pos
+    return LayerToolpaths(number, layer.z, layer.height, tuple(moves), region), pos
 
 
 def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
@@ -182,7 +186,7 @@ def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
     skirt = build_skirt(first_region, profile, layers[0].height)
     for i, layer in enumerate(layers):
         solid, sparse = split[i]
-        lt, pos = build_layer(layer, perims[i], solid, sparse, profile, pos, first=i == 0,
+        lt, pos = build_layer(layer, perims[i], solid, sparse, profile, pos, number=i,
                               extra_first=skirt if i == 0 else ())
         out.append(lt)
     zmin = min(layer.z_bottom for layer in layers)

@@ -109,6 +109,16 @@ def test_extrusion_per_mm(profile, cyl):
             assert width == pytest.approx(w, rel=0.01) or width == pytest.approx(2 * w, rel=0.01)
 
 
+def test_filament_is_the_roads_volume(profile, qr):
+    """Every road, gap fill of any width included, pushes w * h * L / A."""
+    layers, _, _, res, g = qr
+    plan = build_toolpaths(layers, profile)
+    volume = sum(r.width * r.height * r.length for lt in plan.layers for r in lt.roads)
+    expect = volume / filament_area(profile) * profile.material.flow
+    assert g.filament_mm == pytest.approx(expect, rel=1e-4)
+    assert res.stats.filament_mm == pytest.approx(expect, rel=1e-9)
+
+
 def test_heated_before_first_extrusion(profile, cyl):
     _, _, res, g = cyl
     m = profile.material
