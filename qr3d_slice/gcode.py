@@ -133,8 +133,6 @@ def check_plan(plan: PrintPlan, profile, placement: Placement) -> None:
             raise QR3DError(None, names[axis],
                             f"the print spans {'XYZ'[axis]} {lo:.3f} .. {hi:.3f} mm, outside the "
                             f"build volume 0 .. {limits[axis]:g} mm (raft and z-hop included)")
-    if zb < -EDGE_TOL:  # pragma: no cover - covered by the axis loop
-        raise QR3DError(None, "printer.height_mm", "the print starts below the bed")
 
 
 # ---------------------------------------------------------------- writer

@@ -14,6 +14,7 @@ over the part's own area oozes onto the part and needs no retraction.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -90,6 +91,12 @@ def order_paths(paths: Sequence[np.ndarray], closed: Sequence[bool], start,
         out.append(p)
         pos = p[-1]
     return order, out, pos
+
+
+def order_roads(roads: Sequence[Road], start) -> tuple[list[Road], np.ndarray]:
+    """``order_paths`` for ready-made roads: (roads in print order, end)."""
+    order, oriented, end = order_paths([r.points for r in roads], [r.closed for r in roads], start)
+    return [dataclasses.replace(roads[i], points=xy) for i, xy in zip(order, oriented)], end
 
 
 def order_islands(entries: Sequence[np.ndarray], start) -> list[int]:

@@ -160,7 +160,10 @@ def medial_axis(area, min_width: float, step: float,
     pts = np.unique(np.round(pts, 9), axis=0)
     if len(pts) < 4:
         return []
-    vor = Voronoi(pts)
+    try:
+        vor = Voronoi(pts)
+    except Exception:  # qhull refuses degenerate input (all points on a line)
+        return []
     ridges = np.asarray(vor.ridge_vertices, dtype=np.int64)
     ridges = ridges[(ridges >= 0).all(axis=1)]
     if len(ridges) == 0:

@@ -133,11 +133,7 @@ def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
     pos = np.asarray(start, dtype=float)
     roads: list[Road] = []
     if extra_first:  # the skirt
-        order, oriented, pos = paths.order_paths([r.points for r in extra_first],
-                                                 [r.closed for r in extra_first], pos)
-        roads += [Road(xy, extra_first[i].width, extra_first[i].height, extra_first[i].feature,
-                       extra_first[i].speed, closed=extra_first[i].closed)
-                  for i, xy in zip(order, oriented)]
+        roads, pos = paths.order_roads(extra_first, pos)
     islands = polygons(region)
     entries = [np.asarray(isl.exterior.coords)[:-1] for isl in islands]
     for k in paths.order_islands(entries, pos):
@@ -174,10 +170,7 @@ def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
     pos = np.array([x0, y0])
     out: list[LayerToolpaths] = []
     for raft_layer in build_raft(first_region, profile):
-        rs = list(raft_layer.roads)
-        order, oriented, end = paths.order_paths([r.points for r in rs], [r.closed for r in rs], pos)
-        roads = [Road(xy, rs[i].width, rs[i].height, rs[i].feature, rs[i].speed, rs[i].closed)
-                 for i, xy in zip(order, oriented)]
+        roads, end = paths.order_roads(raft_layer.roads, pos)
         moves = paths.with_travels(roads, raft_layer.footprint, pos,
                                    retract_min=p.retract_min_travel_mm, z_hop=p.z_hop_mm)
         out.append(LayerToolpaths(raft_layer.number, raft_layer.z, raft_layer.height,
