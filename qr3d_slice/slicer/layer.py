@@ -7,9 +7,9 @@
     LayerToolpaths  a layer's roads and travels in print order
     PrintPlan       every layer (raft included) ready for the G-code writer
 
-Coordinates: XY are the part's own (as designed).  Z is the *stack* frame:
-the part's bottom at 0, the raft (when there is one) below it at negative z.
-The G-code writer places the stack on the bed by one translation
+Coordinates are the part's own (as designed), its bottom normally at z = 0;
+the raft (when there is one) is below the first layer, at negative z.  The
+G-code writer places the whole stack on the bed by one translation
 (``;PLACEMENT: dx dy dz``); nothing before it knows where the bed is.
 """
 
@@ -160,6 +160,18 @@ def as_multipolygon(geom) -> MultiPolygon:
         flat.extend(g.geoms if isinstance(g, MultiPolygon) else [g])
     flat = [p for p in flat if not p.is_empty and p.area > 0]
     return MultiPolygon(flat) if flat else MultiPolygon()
+
+
+def make_layers(planes, regions, z0: float = 0.0) -> list[Layer]:
+    """Layers from ``planes.layer_planes`` (z_bottom, z_top) and the slicer's
+    regions cut at each plane's mid-height; ``z0`` is the part's bottom when
+    the planes were measured from 0 but the part is not there."""
+    planes = list(planes)
+    regions = list(regions)
+    if len(planes) != len(regions):
+        raise ValueError(f"{len(planes)} planes but {len(regions)} regions")
+    return [Layer(i, z0 + top, top - bottom, as_multipolygon(r))
+            for i, ((bottom, top), r) in enumerate(zip(planes, regions))]
 
 
 def polygons(geom) -> list[Polygon]:

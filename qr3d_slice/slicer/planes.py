@@ -12,7 +12,8 @@ layer; the rule for the remainder r (0 < r < layer height h):
 
 So every layer but the first is between h/2 and h thick, never thicker
 than planned, and the top plane is exactly the part's height.  The slicer
-cuts each layer at its mid-height.
+cuts each layer at its mid-height (``mid_heights``); ``layer.make_layers``
+pairs the planes with the regions it returns.
 """
 
 from __future__ import annotations

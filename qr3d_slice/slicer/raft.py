@@ -12,7 +12,8 @@ The raft covers the first layer's footprint (holes filled) grown by
 
 The part starts ``process.raft_gap_mm`` above the raft's top (an air gap
 that lets the raft peel off), so in the stack frame (part bottom at 0)
-raft layer k has its top at ``(k + 1) * h_raft - raft_height`` where
+raft layer k has its top at ``(k + 1) * h_raft - raft_height`` (plus the
+part's bottom z0 when that is not 0) where
 ``raft_height = raft_layers * h_raft + raft_gap``.
 """
 
@@ -61,8 +62,9 @@ def raft_height(profile) -> float:
     return p.raft_layers * p.raft_layer_height_mm + p.raft_gap_mm
 
 
-def build_raft(first_region, profile) -> list[RaftLayer]:
-    """The raft layers under ``first_region`` (the part's first layer), or []."""
+def build_raft(first_region, profile, z0: float = 0.0) -> list[RaftLayer]:
+    """The raft layers under ``first_region`` (the part's first layer, whose
+    bottom is at ``z0``), or []."""
     p = profile.process
     if not p.raft:
         return []
@@ -74,7 +76,7 @@ def build_raft(first_region, profile) -> list[RaftLayer]:
         return []
     layers: list[RaftLayer] = []
     for k in range(p.raft_layers):
-        z = (k + 1) * h - top
+        z = z0 + (k + 1) * h - top
         roads: list[Road] = []
         if k == 0 and p.raft_layers > 1:
             wb = BASE_WIDTH * w

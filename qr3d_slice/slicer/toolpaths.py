@@ -151,7 +151,8 @@ def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
 
 
 def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
-    """Every layer's toolpaths, raft first, in the stack frame (part bottom z=0)."""
+    """Every layer's toolpaths, raft first, in the part's frame (the raft
+    below the first layer's bottom)."""
     check_layers(layers)
     p = profile.process
     w = p.road_width_mm
@@ -169,7 +170,8 @@ def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
     x0, y0, x1, y1 = shapely.union_all(regions).bounds
     pos = np.array([x0, y0])
     out: list[LayerToolpaths] = []
-    for raft_layer in build_raft(first_region, profile):
+    z0 = layers[0].z_bottom
+    for raft_layer in build_raft(first_region, profile, z0):
         roads, end = paths.order_roads(raft_layer.roads, pos)
         moves = paths.with_travels(roads, raft_layer.footprint, pos,
                                    retract_min=p.retract_min_travel_mm, z_hop=p.z_hop_mm)
@@ -182,7 +184,6 @@ def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
         lt, pos = build_layer(layer, perims[i], solid, sparse, profile, pos, number=i,
                               extra_first=skirt if i == 0 else ())
         out.append(lt)
-    zmin = min(layer.z_bottom for layer in layers)
     zmax = max(layer.z for layer in layers)
-    return PrintPlan(layers=tuple(out), part_bounds=(x0, y0, zmin, x1, y1, zmax),
+    return PrintPlan(layers=tuple(out), part_bounds=(x0, y0, z0, x1, y1, zmax),
                      raft_height=raft_height(profile))

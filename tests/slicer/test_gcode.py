@@ -255,3 +255,16 @@ def test_end_gcode_and_e_bookkeeping(profile, cyl):
     assert lines[-1] == "M84 ; motors off"
     # every retraction is undone before the next extrusion
     assert g.final_e == pytest.approx(g.filament_mm - profile.material.retract_mm - 2.0, abs=1e-3)
+
+
+def test_part_not_at_z0_lands_on_the_raft(profile):
+    """Layers in the part's own frame (bottom at z = 7) are placed like any other."""
+    from qr3d_slice.slicer.layer import make_layers
+    from qr3d_slice.slicer.planes import layer_planes
+    planes = layer_planes(profile, 0.6)
+    layers = make_layers(planes, [box(0, 0, 8, 8)] * len(planes), z0=7.0)
+    res = gcode_from_layers(layers, profile, name="high")
+    g = parse_gcode(res.text)
+    assert res.placement.dz == pytest.approx(0.9 - 7.0)
+    assert g.layer_z()[0] == pytest.approx(0.9 + 0.2, abs=1e-3)
+    assert g.layer_z()[-3] == pytest.approx(0.25, abs=1e-3)

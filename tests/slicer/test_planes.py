@@ -62,3 +62,16 @@ def test_other_layer_height(profile):
 def test_bad_heights(profile, height):
     with pytest.raises(QR3DError):
         layer_planes(profile, height)
+
+
+def test_make_layers_pairs_planes_and_regions(profile):
+    from shapely.geometry import box
+    from qr3d_slice.slicer.layer import make_layers
+    planes = layer_planes(profile, 1.0)
+    regions = [box(0, 0, 1, 1)] * len(planes)
+    layers = make_layers(planes, regions, z0=5.0)
+    assert [l.index for l in layers] == list(range(len(planes)))
+    assert layers[0].z_bottom == pytest.approx(5.0) and layers[-1].z == pytest.approx(6.0)
+    assert all(l.region.geom_type == "MultiPolygon" for l in layers)
+    with pytest.raises(ValueError):
+        make_layers(planes, regions[:-1])
