@@ -1,0 +1,580 @@
+"""Contours z(u, v) = h of B-spline patches, for many planes at once.
+
+Per patch, plane-independent work is done once (`SliceGrid`):
+
+* a parameter grid aligned to the knots: every knot is a grid line, every
+  span gets at least `min_per_span` intervals (more where the surface bends,
+  by tessellate.adaptive_params at a coarse tolerance), and the outer sides
+  of a slab are refined so that their chords are within chord_tol of the
+  boundary curve (the wall's section is that curve);
+* z on the grid and at the cell centres (for saddles), x, y on the grid;
+* the homogeneous control values of every grid line and of its cross
+  derivative, so that the surface along a grid line is a 1-D B-spline:
+  crossing points are exact 1-D roots and come with r_u and r_v.
+
+Per batch of planes (`patch_contours`), all vectorised over (edge, plane)
+and (cell, plane) pairs:
+
+* crossings: a grid edge crosses plane h where exactly one end has z > h;
+  the root of w(t) (z(t) - h) (a polynomial on the span, also for NURBS) is
+  found by Newton safeguarded with bisection, to |z - h| <= 1e-12 mm;
+* marching squares: a cell's corners above h (bits 0..3, counter-clockwise
+  from (i, j)) pick one or two segments, each running from the edge where
+  the corners turn from above to below (counter-clockwise) to the edge
+  where they turn back, so the region z > h is on the left in (u, v).  A
+  saddle is resolved by z at the cell centre (above: the two above-corners
+  are joined).  Mapped through r, "z > h on the left in (u, v)" is
+  "material on the left in x, y" for any patch whose r_u x r_v points out
+  of the solid: the tangent is z_v r_u - z_u r_v = z x (r_u x r_v).  Loops
+  around material are counter-clockwise, holes clockwise;
+* walls (a slab's outer sides): the part of the boundary where z > h, run
+  counter-clockwise, joins the contour pieces that end on the boundary.
+
+The result is a directed graph (each node one successor) of crossing nodes
+and wall nodes; loops.py links the pieces of all patches and orders them,
+and `refine` adds points until every chord is within chord_tol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..bspline import BSplineSurface, basis_derivatives, basis_matrix, find_span
+from ..solid import side_uv
+from ..tessellate import adaptive_params
+
+CONTOUR, WALL = 0, 1
+Z_TOL = 1e-12           # |z - h| of a converged crossing, mm
+
+
+# ---------------------------------------------------------------- the grid
+
+def _breaks(knots: np.ndarray, p: int) -> np.ndarray:
+    return np.unique(knots[p:len(knots) - p])
+
+
+def slice_params(surf: BSplineSurface, direction: int, grid_tol: float,
+                 min_per_span: int = 3, max_per_span: int = 24) -> np.ndarray:
+    """Knot-aligned parameters: every span cut into n equal intervals,
+    min_per_span <= n <= max_per_span, n from the chord tolerance grid_tol."""
+    p = surf.degree[direction]
+    knots = surf.knots_u if direction == 0 else surf.knots_v
+    br = _breaks(knots, p)
+    # a density heuristic only (chords are refined later): 2 probes per span
+    ad = adaptive_params(surf, grid_tol, direction, probe=2, max_per_span=max_per_span)
+    cnt = np.diff(np.searchsorted(ad, br))
+    n = np.clip(cnt, min_per_span, max_per_span)
+    h = np.diff(br)
+    reps = np.repeat(np.arange(len(h)), n)
+    frac = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    return np.append(br[reps] + h[reps] * frac / n[reps], br[-1])
+
+
+def refine_side(surf: BSplineSurface, side: int, t: np.ndarray, tol: float,
+                max_rounds: int = 40) -> np.ndarray:
+    """Parameters along a side (rising, containing t) whose x, y chords are
+    within tol of the boundary curve (checked at 1/4, 1/2 and 3/4)."""
+    t = np.asarray(t, dtype=float)
+    for _ in range(max_rounds):
+        u, v = side_uv(surf, side, t)
+        p = surf.evaluate(u, v)[:, :2]
+        f = np.array([0.25, 0.5, 0.75])
+        tm = (t[:-1, None] + np.diff(t)[:, None] * f).ravel()
+        um, vm = side_uv(surf, side, tm)
+        m = surf.evaluate(um, vm)[:, :2].reshape(-1, 3, 2)
+        dev = _dist_to_segment(m, p[:-1, None, :], p[1:, None, :]).max(axis=1)
+        bad = dev > tol
+        if not bad.any():
+            return t
+        t = np.sort(np.concatenate([t, 0.5 * (t[:-1] + t[1:])[bad]]))
+    return t
+
+
+def _dist_to_segment(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    l2 = np.einsum("...i,...i->...", ab, ab)
+    s = np.clip(np.einsum("...i,...i->...", x - a, ab) / np.where(l2 > 0, l2, 1.0), 0.0, 1.0)
+    return np.linalg.norm(x - a - s[..., None] * ab, axis=-1)
+
+
+def _merge_params(base: np.ndarray, extra: list[np.ndarray]) -> np.ndarray:
+    if not extra:
+        return base
+    t = np.unique(np.concatenate([base] + extra))
+    lo, hi = base[0], base[-1]
+    keep = np.ones(len(t), dtype=bool)
+    keep[1:] = np.diff(t) > 1e-12 * (hi - lo)
+    keep[-1] = True
+    t = t[keep]
+    t[0], t[-1] = lo, hi
+    return t
+
+
+@dataclass(eq=False)
+class SliceGrid:
+    """Everything about one patch that does not depend on the planes."""
+
+    surf: BSplineSurface
+    index: int                      # the patch's index in the spec
+    outer: tuple[bool, bool, bool, bool]    # sides that carry a wall (slab)
+    us: np.ndarray
+    vs: np.ndarray
+    xyz: np.ndarray                 # (nu, nv, 3)
+    zc: np.ndarray                  # (nu-1, nv-1) z at the cell centres
+    span_u: np.ndarray              # knot span of each u interval
+    span_v: np.ndarray
+    line_u: np.ndarray              # (ncu, nv, 2, 4): u-lines at v_j: values, d/dv
+    line_v: np.ndarray              # (nu, ncv, 2, 4): v-lines at u_i: values, d/du
+    perimeter: np.ndarray = field(default=None)     # (P, 2) grid nodes, CCW, cyclic
+    perim_side: np.ndarray = field(default=None)    # side of the step P[n] -> P[n+1]
+
+    @property
+    def zmin(self) -> float:
+        return float(self.xyz[..., 2].min())
+
+    @property
+    def zmax(self) -> float:
+        return float(self.xyz[..., 2].max())
+
+
+def make_grid(surf: BSplineSurface, index: int, outer=(False,) * 4, *, grid_tol: float = 0.02,
+              chord_tol: float = 0.001, min_per_span: int = 3,
+              max_per_span: int = 24) -> SliceGrid:
+    p, q = surf.degree
+    us = slice_params(surf, 0, grid_tol, min_per_span, max_per_span)
+    vs = slice_params(surf, 1, grid_tol, min_per_span, max_per_span)
+    # the walls' section is the boundary curve: refine the outer sides to chord_tol
+    eu = [refine_side(surf, s, us, chord_tol) for s in (0, 2) if outer[s]]
+    ev = [refine_side(surf, s, vs, chord_tol) for s in (1, 3) if outer[s]]
+    us, vs = _merge_params(us, eu), _merge_params(vs, ev)
+    # critical points of z (peaks, pits, saddles; and extrema along the sides)
+    # become grid lines, so that no small cap of a plane falls between nodes
+    cu, cv = critical_params(surf, us, vs)
+    us, vs = _merge_params(us, [cu]), _merge_params(vs, [cv])
+    pw = surf.homogeneous
+    bu = basis_matrix(surf.knots_u, p, us, 1)        # (2, Mu, ncu)
+    bv = basis_matrix(surf.knots_v, q, vs, 1)        # (2, Mv, ncv)
+    line_u = np.einsum("djb,abc->ajdc", bv, pw, optimize=True)   # (ncu, Mv, 2, 4)
+    line_v = np.einsum("dia,abc->ibdc", bu, pw, optimize=True)   # (Mu, ncv, 2, 4)
+    hom = np.einsum("ia,ajc->ijc", bu[0], line_u[:, :, 0, :], optimize=True)
+    xyz = hom[..., :3] / hom[..., 3:]
+    uc, vc = 0.5 * (us[1:] + us[:-1]), 0.5 * (vs[1:] + vs[:-1])
+    zc = surf.grid(uc, vc)[..., 2]
+    span_u = find_span(surf.knots_u, p, us[:-1])
+    span_v = find_span(surf.knots_v, q, vs[:-1])
+    g = SliceGrid(surf, index, tuple(bool(o) for o in outer), us, vs, xyz, zc,
+                  span_u, span_v, line_u, line_v)
+    g.perimeter, g.perim_side = _perimeter(len(us), len(vs))
+    return g
+
+
+def critical_params(surf: BSplineSurface, us: np.ndarray, vs: np.ndarray,
+                    max_iter: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """Parameters (u's, v's) of the isolated critical points of z(u, v).
+
+    Inside: cells where both z_u and z_v change sign among the corners (and
+    z is not flat) seed Newton on grad z = 0; a converged point with a
+    non-singular Hessian counts.  Along the four sides: z' changing sign
+    between neighbouring nodes is bracketed and bisected (with Newton).
+    Flat regions (plateaus, groove floors) have no isolated critical points
+    and need none: their grid nodes carry them."""
+    d = surf.grid_derivatives(us, vs, 1)
+    z, zu, zv = d[..., 0, 0, 2], d[..., 1, 0, 2], d[..., 0, 1, 2]
+    (u0, u1), (v0, v1) = surf.domain
+    lo, hi = np.array([u0, v0]), np.array([u1, v1])
+    out_u, out_v = [], []
+
+    def changes(a):
+        c = np.stack([a[:-1, :-1], a[1:, :-1], a[1:, 1:], a[:-1, 1:]])
+        return (c.min(axis=0) < 0) & (c.max(axis=0) > 0)
+
+    zc = np.stack([z[:-1, :-1], z[1:, :-1], z[1:, 1:], z[:-1, 1:]])
+    live = np.ptp(zc, axis=0) > 1e-9
+    ci, cj = np.nonzero(changes(zu) & changes(zv) & live)
+    if len(ci):
+        uv = np.column_stack([0.5 * (us[ci] + us[ci + 1]), 0.5 * (vs[cj] + vs[cj + 1])])
+        cell = np.column_stack([us[ci + 1] - us[ci], vs[cj + 1] - vs[cj]])
+        ok = np.zeros(len(uv), dtype=bool)
+        for _ in range(max_iter):
+            dd = surf.derivatives(uv[:, 0], uv[:, 1], order=2)
+            g = np.column_stack([dd[:, 1, 0, 2], dd[:, 0, 1, 2]])
+            a, b, c = dd[:, 2, 0, 2], dd[:, 1, 1, 2], dd[:, 0, 2, 2]
+            det = a * c - b * b
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = np.column_stack([(c * g[:, 0] - b * g[:, 1]) / det,
+                                        (a * g[:, 1] - b * g[:, 0]) / det])
+            step = np.clip(np.nan_to_num(step), -cell, cell)
+            uv = np.clip(uv - step, lo, hi)
+            ok = np.all(np.abs(step) <= 1e-13 * (hi - lo), axis=1)
+            if ok.all():
+                break
+        dd = surf.derivatives(uv[:, 0], uv[:, 1], order=2)
+        g = np.hypot(dd[:, 1, 0, 2], dd[:, 0, 1, 2])
+        a, b, c = dd[:, 2, 0, 2], dd[:, 1, 1, 2], dd[:, 0, 2, 2]
+        scale = np.abs(a) + np.abs(b) + np.abs(c)
+        good = ok & (np.abs(a * c - b * b) > 1e-8 * scale * scale) & (g <= 1e-9 * (scale + 1e-300) * np.max(hi - lo))
+        good &= np.all((uv > lo) & (uv < hi), axis=1)
+        out_u.append(uv[good, 0])
+        out_v.append(uv[good, 1])
+    # extrema of z along the sides
+    for side, t, dz in ((0, us, zu[:, 0]), (2, us, zu[:, -1]), (1, vs, zv[-1, :]), (3, vs, zv[0, :])):
+        k = np.flatnonzero((dz[:-1] < 0) & (dz[1:] > 0) | (dz[:-1] > 0) & (dz[1:] < 0))
+        if not len(k):
+            continue
+        a, b = t[k].copy(), t[k + 1].copy()
+        sa = np.sign(dz[k])
+        for _ in range(60):
+            m = 0.5 * (a + b)
+            uu, vv = side_uv(surf, side, m)
+            dd = surf.derivatives(uu, vv, order=1)
+            dm = dd[:, 1, 0, 2] if side in (0, 2) else dd[:, 0, 1, 2]
+            same = np.sign(dm) == sa
+            a, b = np.where(same, m, a), np.where(same, b, m)
+            if np.all(b - a <= 1e-14 * (t[-1] - t[0])):
+                break
+        (out_u if side in (0, 2) else out_v).append(0.5 * (a + b))
+    cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
+    return cat(out_u), cat(out_v)
+
+
+def _perimeter(nu: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    i0 = np.arange(nu - 1)
+    j1 = np.arange(nv - 1)
+    i2 = np.arange(nu - 1, 0, -1)
+    j3 = np.arange(nv - 1, 0, -1)
+    pts = np.concatenate([
+        np.column_stack([i0, np.zeros_like(i0)]),
+        np.column_stack([np.full_like(j1, nu - 1), j1]),
+        np.column_stack([i2, np.full_like(i2, nv - 1)]),
+        np.column_stack([np.zeros_like(j3), j3]),
+    ])
+    side = np.concatenate([np.full(nu - 1, 0), np.full(nv - 1, 1), np.full(nu - 1, 2), np.full(nv - 1, 3)])
+    return pts, side
+
+
+# ---------------------------------------------------------------- crossings
+
+def _ranges(lo: np.ndarray, hi: np.ndarray, zs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Planes k with lo <= zs[k] < hi (an edge or cell with one end above h)."""
+    return np.searchsorted(zs, lo, side="left"), np.searchsorted(zs, hi, side="left")
+
+
+def _expand(k0: np.ndarray, k1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(item, plane) pairs for item ranges [k0, k1)."""
+    cnt = np.maximum(k1 - k0, 0)
+    item = np.repeat(np.arange(len(k0)), cnt)
+    start = np.cumsum(cnt) - cnt
+    plane = k0[item] + np.arange(cnt.sum()) - start[item]
+    return item, plane
+
+
+def _line_eval(knots, p, span, coef, t):
+    """Point and both first derivatives along grid lines.
+
+    coef (N, p+1, 2, 4): homogeneous control values of the line and of its
+    cross derivative.  Returns r, r_t (along), r_x (across): (N, 3) each."""
+    b = basis_derivatives(knots, p, t, span, 1)                 # (N, 2, p+1)
+    P = np.einsum("nr,nrc->nc", b[:, 0], coef[:, :, 0])
+    Pt = np.einsum("nr,nrc->nc", b[:, 1], coef[:, :, 0])
+    Px = np.einsum("nr,nrc->nc", b[:, 0], coef[:, :, 1])
+    w = P[:, 3:]
+    r = P[:, :3] / w
+    return r, (Pt[:, :3] - r * Pt[:, 3:]) / w, (Px[:, :3] - r * Px[:, 3:]) / w
+
+
+def _line_roots(knots, p, span, coef, a, b, za, zb, h):
+    """Root of z(t) = h on [a, b] along grid lines (one sign change)."""
+    gc = coef[:, :, 0, 2] - h[:, None] * coef[:, :, 0, 3]        # w (z - h) control values
+    wc = coef[:, :, 0, 3]
+    a_in = za > h
+    xh = np.where(a_in, a, b)       # g > 0 there
+    xl = np.where(a_in, b, a)       # g <= 0 there
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.clip((h - za) / (zb - za), 0.0, 1.0)
+    x = np.where(np.isfinite(f), a + (b - a) * f, 0.5 * (a + b))
+    act = np.arange(len(x))
+    for _ in range(100):
+        if not len(act):
+            break
+        bas = basis_derivatives(knots, p, x[act], span[act], 1)
+        g = np.einsum("nr,nr->n", bas[:, 0], gc[act])
+        dg = np.einsum("nr,nr->n", bas[:, 1], gc[act])
+        w = np.einsum("nr,nr->n", bas[:, 0], wc[act])
+        pos = g > 0
+        xh[act] = np.where(pos, x[act], xh[act])
+        xl[act] = np.where(pos, xl[act], x[act])
+        lo = np.minimum(xl[act], xh[act])
+        hi = np.maximum(xl[act], xh[act])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = x[act] - g / dg
+        ok = np.isfinite(newton) & (newton > lo) & (newton < hi)
+        nxt = np.where(ok, newton, 0.5 * (lo + hi))
+        done = (np.abs(g) <= Z_TOL * np.abs(w)) | (hi - lo <= 4e-16 * np.maximum(np.abs(lo), np.abs(hi)) + 1e-300)
+        x[act] = np.where(done, x[act], nxt)
+        act = act[~done]
+    return x
+
+
+@dataclass
+class PatchGraph:
+    """The contour graph of one patch for a batch of planes.
+
+    Nodes are crossings (on grid edges) followed by wall nodes (grid nodes
+    on outer sides).  succ[i] is the next node (-1: the piece ends on a patch
+    edge); chord[i] says what joins i to succ[i] (CONTOUR or WALL)."""
+
+    grid: SliceGrid
+    plane: np.ndarray       # (N,) plane index
+    uv: np.ndarray          # (N, 2)
+    xyz: np.ndarray         # (N, 3); z = h for wall nodes
+    tangent: np.ndarray     # (N, 2) x, y tangent of the contour (z x n), unnormalised
+    kind: np.ndarray        # (N,) CONTOUR / WALL
+    succ: np.ndarray        # (N,)
+    chord: np.ndarray       # (N,) kind of the chord to succ
+
+
+def _tangent(ru: np.ndarray, rv: np.ndarray) -> np.ndarray:
+    n = np.cross(ru, rv)
+    return np.column_stack([-n[:, 1], n[:, 0]])
+
+
+# Marching squares: for (case, centre above) up to two (start edge, end edge).
+def _table() -> np.ndarray:
+    t = -np.ones((16, 2, 2, 2), dtype=np.int64)
+    for c in range(16):
+        b = [(c >> k) & 1 for k in range(4)]
+        starts = [k for k in range(4) if b[k] and not b[(k + 1) % 4]]
+        ends = [k for k in range(4) if not b[k] and b[(k + 1) % 4]]
+        for ci in (0, 1):
+            if len(starts) == 1:
+                t[c, ci, 0] = (starts[0], ends[0])
+            elif len(starts) == 2:
+                for n, s in enumerate(starts):
+                    e = (s + 1) % 4 if ci else (s - 1) % 4
+                    assert e in ends
+                    t[c, ci, n] = (s, e)
+    return t
+
+
+_TABLE = _table()
+
+
+def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
+    """Crossings, marching-squares segments and wall segments for the sorted,
+    already perturbed plane heights zs."""
+    surf = g.surf
+    p, q = surf.degree
+    Z = g.xyz[..., 2]
+    nu, nv = Z.shape
+    n_ue = (nu - 1) * nv
+
+    # -- u-edges: (i, j) -> (i+1, j), id i*nv + j; v-edges (i, j) -> (i, j+1)
+    za_u, zb_u = Z[:-1, :].ravel(), Z[1:, :].ravel()
+    za_v, zb_v = Z[:, :-1].ravel(), Z[:, 1:].ravel()
+    k0u, k1u = _ranges(np.minimum(za_u, zb_u), np.maximum(za_u, zb_u), zs)
+    k0v, k1v = _ranges(np.minimum(za_v, zb_v), np.maximum(za_v, zb_v), zs)
+    k0 = np.concatenate([k0u, k0v])
+    k1 = np.concatenate([k1u, k1v])
+    cnt = np.maximum(k1 - k0, 0)
+    off = np.cumsum(cnt) - cnt
+    eid, plane = _expand(k0, k1)
+    h = zs[plane]
+    n_c = len(eid)
+    uv = np.empty((n_c, 2))
+    xyz = np.empty((n_c, 3))
+    tan = np.empty((n_c, 2))
+    isu = eid < n_ue
+    if isu.any():
+        e = eid[isu]
+        i, j = np.divmod(e, nv)
+        sp = g.span_u[i]
+        coef = g.line_u[sp[:, None] - p + np.arange(p + 1), j[:, None]]       # (N, p+1, 2, 4)
+        t = _line_roots(surf.knots_u, p, sp, coef, g.us[i], g.us[i + 1], Z[i, j], Z[i + 1, j], h[isu])
+        r, rt, rx = _line_eval(surf.knots_u, p, sp, coef, t)
+        uv[isu] = np.column_stack([t, g.vs[j]])
+        xyz[isu] = r
+        tan[isu] = _tangent(rt, rx)
+    isv = ~isu
+    if isv.any():
+        e = eid[isv] - n_ue
+        i, j = np.divmod(e, nv - 1)
+        sp = g.span_v[j]
+        coef = g.line_v[i[:, None], sp[:, None] - q + np.arange(q + 1)]
+        t = _line_roots(surf.knots_v, q, sp, coef, g.vs[j], g.vs[j + 1], Z[i, j], Z[i, j + 1], h[isv])
+        r, rt, rx = _line_eval(surf.knots_v, q, sp, coef, t)
+        uv[isv] = np.column_stack([g.us[i], t])
+        xyz[isv] = r
+        tan[isv] = _tangent(rx, rt)
+
+    succ = -np.ones(n_c, dtype=np.int64)
+    chord = np.zeros(n_c, dtype=np.int8)
+
+    def cross_id(edge, k):
+        return off[edge] + k - k0[edge]
+
+    # -- cells
+    c00, c10, c11, c01 = Z[:-1, :-1], Z[1:, :-1], Z[1:, 1:], Z[:-1, 1:]
+    lo = np.minimum(np.minimum(c00, c10), np.minimum(c11, c01)).ravel()
+    hi = np.maximum(np.maximum(c00, c10), np.maximum(c11, c01)).ravel()
+    ck0, ck1 = _ranges(lo, hi, zs)
+    cell, cplane = _expand(ck0, ck1)
+    if len(cell):
+        ci, cj = np.divmod(cell, nv - 1)
+        hh = zs[cplane]
+        case = ((Z[ci, cj] > hh).astype(np.int64) | ((Z[ci + 1, cj] > hh) << 1)
+                | ((Z[ci + 1, cj + 1] > hh) << 2) | ((Z[ci, cj + 1] > hh) << 3))
+        centre = (g.zc[ci, cj] > hh).astype(np.int64)
+        edges = np.stack([ci * nv + cj,                          # e0: bottom (u-edge i, j)
+                          n_ue + (ci + 1) * (nv - 1) + cj,        # e1: right (v-edge i+1, j)
+                          ci * nv + cj + 1,                       # e2: top (u-edge i, j+1)
+                          n_ue + ci * (nv - 1) + cj], axis=1)     # e3: left (v-edge i, j)
+        rows = np.arange(len(cell))
+        for s in (0, 1):
+            se = _TABLE[case, centre, s]                          # (M, 2)
+            has = se[:, 0] >= 0
+            if not has.any():
+                continue
+            r_ = rows[has]
+            a = cross_id(edges[r_, se[has, 0]], cplane[has])
+            b = cross_id(edges[r_, se[has, 1]], cplane[has])
+            succ[a] = b
+
+    # -- walls along outer sides
+    nodes_extra = _walls(g, zs, succ, chord, cross_id, n_ue, nv)
+    kind = np.zeros(n_c, dtype=np.int8)
+    if nodes_extra is not None:
+        w_plane, w_uv, w_xyz, w_succ, w_chord = nodes_extra
+        plane = np.concatenate([plane, w_plane])
+        uv = np.concatenate([uv, w_uv])
+        xyz = np.concatenate([xyz, w_xyz])
+        tan = np.concatenate([tan, np.zeros((len(w_plane), 2))])
+        kind = np.concatenate([kind, np.full(len(w_plane), WALL, dtype=np.int8)])
+        succ = np.concatenate([succ, w_succ])
+        chord = np.concatenate([chord, w_chord])
+    return PatchGraph(g, plane, uv, xyz, tan, kind, succ, chord)
+
+
+def _walls(g: SliceGrid, zs, succ, chord, cross_id, n_ue, nv):
+    """Wall nodes and segments of the outer sides (modifies succ / chord of
+    the crossings that start or end a wall run)."""
+    outer = np.array(g.outer)
+    if not outer.any():
+        return None
+    P, side = g.perimeter, g.perim_side
+    n_p = len(P)
+    step_outer = outer[side]                            # step n: P[n] -> P[n+1]
+    node_outer = step_outer | np.roll(step_outer, 1)    # node n touches an outer step
+    Z = g.xyz[..., 2]
+    zn = Z[P[:, 0], P[:, 1]]
+    cnt = np.where(node_outer, np.searchsorted(zs, zn, side="left"), 0)   # planes below z
+    woff = np.cumsum(cnt) - cnt
+    n_c = len(succ)
+    wnode, wplane = _expand(np.zeros(n_p, dtype=np.int64), cnt)
+    n_w = len(wnode)
+    w_succ = -np.ones(n_w, dtype=np.int64)
+    w_chord = np.full(n_w, WALL, dtype=np.int8)
+
+    def wid(n, k):
+        return n_c + woff[n] + k
+
+    steps = np.flatnonzero(step_outer)
+    a, b = steps, (steps + 1) % n_p
+    ca, cb = cnt[a], cnt[b]
+    # grid edge of each step
+    pa, pb = P[a], P[b]
+    s = side[steps]
+    ei = np.minimum(pa[:, 0], pb[:, 0])
+    ej = np.minimum(pa[:, 1], pb[:, 1])
+    edge = np.where((s == 0) | (s == 2), ei * nv + ej, n_ue + ei * (nv - 1) + ej)
+    # both above: wall node -> wall node
+    st, k = _expand(np.zeros(len(steps), dtype=np.int64), np.minimum(ca, cb))
+    w_succ[wid(a[st], k) - n_c] = wid(b[st], k)
+    # a above, b below: wall node -> crossing
+    st, k = _expand(cb, ca)
+    w_succ[wid(a[st], k) - n_c] = cross_id(edge[st], k)
+    # a below, b above: crossing -> wall node
+    st, k = _expand(ca, cb)
+    x = cross_id(edge[st], k)
+    succ[x] = wid(b[st], k)
+    chord[x] = WALL
+    nn = P[wnode]
+    w_xyz = g.xyz[nn[:, 0], nn[:, 1]].copy()
+    w_xyz[:, 2] = zs[wplane]
+    w_uv = np.column_stack([g.us[nn[:, 0]], g.vs[nn[:, 1]]])
+    return wplane, w_uv, w_xyz, w_succ, w_chord
+
+
+# ---------------------------------------------------------------- refinement
+
+def project_to_contour(surf: BSplineSurface, uv0: np.ndarray, h: np.ndarray,
+                       reach: np.ndarray, max_iter: int = 30):
+    """Points of z(u, v) = h near uv0, along the gradient direction at uv0.
+
+    Newton on the line uv0 + t d (d the unit gradient of z in (u, v) at uv0),
+    |t| <= reach, kept in the domain.  Returns (uv, r, r_u, r_v, ok)."""
+    (u0, u1), (v0, v1) = surf.domain
+    lo, hi = np.array([u0, v0]), np.array([u1, v1])
+    n = len(uv0)
+    d = surf.derivatives(uv0[:, 0], uv0[:, 1], order=1)
+    grad = np.column_stack([d[:, 1, 0, 2], d[:, 0, 1, 2]])
+    gl = np.linalg.norm(grad, axis=1)
+    dirn = grad / np.where(gl > 0, gl, 1.0)[:, None]
+    t = np.zeros(n)
+    tl = np.full(n, -np.inf)   # f <= 0 side
+    th = np.full(n, np.inf)    # f > 0 side
+    uv = uv0.copy()
+    f = d[:, 0, 0, 2] - h
+    df = np.einsum("ij,ij->i", grad, dirn)
+    ok = np.zeros(n, dtype=bool)
+    act = np.arange(n)
+    for _ in range(max_iter):
+        fa = f[act]
+        pos = fa > 0
+        th[act] = np.where(pos, np.minimum(th[act], t[act]), th[act])
+        tl[act] = np.where(pos, tl[act], np.maximum(tl[act], t[act]))
+        done = np.abs(fa) <= Z_TOL
+        ok[act[done]] = True
+        act = act[~done]
+        if not len(act):
+            break
+        fa, dfa = f[act], df[act]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tn = t[act] - fa / dfa
+        bracket = np.isfinite(tl[act]) & np.isfinite(th[act])
+        lo_b = np.where(bracket, np.minimum(tl[act], th[act]), -reach[act])
+        hi_b = np.where(bracket, np.maximum(tl[act], th[act]), reach[act])
+        good = np.isfinite(tn) & (tn > lo_b) & (tn < hi_b)
+        tn = np.where(good, tn, np.where(bracket, 0.5 * (lo_b + hi_b), np.clip(np.nan_to_num(tn), lo_b, hi_b)))
+        t[act] = tn
+        uv[act] = np.clip(uv0[act] + tn[:, None] * dirn[act], lo, hi)
+        dd = surf.derivatives(uv[act, 0], uv[act, 1], order=1)
+        f[act] = dd[:, 0, 0, 2] - h[act]
+        df[act] = np.einsum("ij,ij->i", np.column_stack([dd[:, 1, 0, 2], dd[:, 0, 1, 2]]), dirn[act])
+    dd = surf.derivatives(uv[:, 0], uv[:, 1], order=1)
+    ok &= np.abs(dd[:, 0, 0, 2] - h) <= 1e3 * Z_TOL
+    return uv, dd[:, 0, 0], dd[:, 1, 0], dd[:, 0, 1], ok
+
+
+def chord_ok(pa, pb, ta, tb, tol):
+    """Chords within tol of their arc, judged by the end tangents.
+
+    An arc leaving its chord at angle theta deviates from it by about
+    L theta / 4 (exact for a circle; a cubic arc with end angles up to theta
+    stays within 4/27 L theta); a chord whose ends turn by more than 60
+    degrees, or where the tangent is unknown, is not accepted."""
+    c = pb - pa
+    L = np.linalg.norm(c, axis=1)
+    cu = c / np.where(L > 0, L, 1.0)[:, None]
+    la = np.linalg.norm(ta, axis=1)
+    lb = np.linalg.norm(tb, axis=1)
+    ua = ta / np.where(la > 0, la, 1.0)[:, None]
+    ub = tb / np.where(lb > 0, lb, 1.0)[:, None]
+    cos_a = np.einsum("ij,ij->i", ua, cu)
+    cos_b = np.einsum("ij,ij->i", ub, cu)
+    sin_a = np.abs(ua[:, 0] * cu[:, 1] - ua[:, 1] * cu[:, 0])
+    sin_b = np.abs(ub[:, 0] * cu[:, 1] - ub[:, 1] * cu[:, 0])
+    ang = np.maximum(np.arcsin(np.minimum(sin_a, 1.0)), np.arcsin(np.minimum(sin_b, 1.0)))
+    good = (la > 0) & (lb > 0) & (cos_a > 0.5) & (cos_b > 0.5) & (L * ang / 4.0 <= tol)
+    return good | (L <= 1e-3 * tol)

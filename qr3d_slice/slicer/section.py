@@ -1,0 +1,256 @@
+"""Direct slicing: sections of a B-spline solid with horizontal planes.
+
+Each plane is intersected with the B-spline surfaces themselves, not with a
+tessellation: contours z(u, v) = h in every patch's parameter domain
+(contours.py), pieces chained into loops (loops.py), loops into shapely
+polygons with holes.  Every vertex lies on its surface and plane to
+|z - h| <= 1e-12 mm (and on the wall's boundary curve for a slab), and
+every chord is within chord_tol (the profile's chord_tol_mm, 1 um by
+default) of the true section curve.
+
+Planes exactly at a flat part of the surface (the top of a plateau, the
+floor of a groove, the puck's top cap) would give degenerate contours, so
+every plane is moved down by EPS_H = 1e-9 mm before slicing: a plane at
+the height of a flat top cuts just below it and includes the plateau (the
+section is the limit from below: the solid with its top faces).  1e-9 mm is
+a thousand times below the chord tolerance.
+
+`Slicer(spec)` does the plane-independent work once (grids, z values,
+grid-line coefficients); `sections(spec, zs)` slices all planes in batches,
+each batch vectorised across patches' grids and planes.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from shapely.geometry import MultiPolygon
+
+from ..errors import QR3DError
+from ..solid import SolidSpec
+from .contours import (CONTOUR, WALL, PatchGraph, SliceGrid, chord_ok, make_grid,
+                       patch_contours, project_to_contour)
+from .loops import LINK, SectionWarning, link_terminals, order_loops, rings_to_polygons
+
+EPS_H = 1e-9            # planes are moved down by this much (mm): see the module docstring
+DEFAULT_CHORD_TOL = 0.001
+BATCH_PLANES = 32
+MAX_ROUNDS = 40         # halvings of a chord
+CHORD_MARGIN = 0.95     # chords are accepted at 0.95 x chord_tol (the estimate is not a bound)
+
+
+@dataclass(frozen=True)
+class Loop:
+    """One closed section curve: counter-clockwise around material."""
+
+    xy: np.ndarray          # (n, 2), not repeating the first point
+    uv: np.ndarray          # (n, 2) parameters on the patch
+    patch: np.ndarray       # (n,) patch index (spec.patches)
+    kind: np.ndarray        # (n,) CONTOUR (on the surface) or WALL (a slab's wall)
+    link: np.ndarray        # (n,) the chord to the next vertex crosses a patch edge or seam
+
+    @property
+    def area(self) -> float:
+        x, y = self.xy[:, 0], self.xy[:, 1]
+        return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+@dataclass(frozen=True)
+class LayerContours:
+    z: float                # the plane asked for
+    h: float                # the plane sliced (z - EPS_H)
+    loops: tuple[Loop, ...]
+
+
+class Slicer:
+    """Slices one solid; reuse it for many planes."""
+
+    def __init__(self, spec: SolidSpec, chord_tol: float = DEFAULT_CHORD_TOL, *,
+                 grid_tol: float | None = None, min_per_span: int = 3,
+                 max_per_span: int = 24):
+        if not chord_tol > 0:
+            raise ValueError("chord_tol must be > 0")
+        self.spec = spec
+        self.chord_tol = float(chord_tol)
+        self.grid_tol = float(grid_tol) if grid_tol is not None else 20.0 * self.chord_tol
+        topo = spec.topology if (spec.kind == "slab" or len(spec.patches) > 1) else None
+        outer_set = set(topo.outer) if (topo is not None and spec.kind == "slab") else set()
+        self.grids: list[SliceGrid] = []
+        for k, pt in enumerate(spec.patches):
+            outer = tuple((4 * k + s) in outer_set for s in range(4))
+            self.grids.append(make_grid(pt.surf, k, outer, grid_tol=self.grid_tol,
+                                        chord_tol=self.chord_tol, min_per_span=min_per_span,
+                                        max_per_span=max_per_span))
+        self.link_tol = max(50.0 * spec.edge_tol, 1e-4)
+        self.zmin = min(g.zmin for g in self.grids)
+        self.zmax = max(g.zmax for g in self.grids)
+        self.unrefined = 0
+
+    # -- public -----------------------------------------------------------
+    def contours(self, zs) -> list[LayerContours]:
+        zs = np.atleast_1d(np.asarray(zs, dtype=float))
+        if not np.all(np.isfinite(zs)):
+            raise ValueError("plane heights must be finite")
+        order = np.argsort(zs, kind="stable")
+        out: list[LayerContours | None] = [None] * len(zs)
+        for s in range(0, len(order), BATCH_PLANES):
+            idx = order[s:s + BATCH_PLANES]
+            for k, lc in zip(idx, self._batch(zs[idx])):
+                out[k] = lc
+        return out
+
+    def sections(self, zs) -> list[MultiPolygon]:
+        return [self.polygons(lc) for lc in self.contours(zs)]
+
+    def section(self, z: float) -> MultiPolygon:
+        return self.sections([z])[0]
+
+    def polygons(self, lc: LayerContours) -> MultiPolygon:
+        return rings_to_polygons([lp.xy for lp in lc.loops], where=f"at z = {lc.z:g}")
+
+    # -- one batch of planes ------------------------------------------------
+    def _batch(self, zb: np.ndarray) -> list[LayerContours]:
+        hs = zb - EPS_H
+        graphs = [patch_contours(g, hs) for g in self.grids]
+        n = [len(gr.succ) for gr in graphs]
+        off = np.concatenate([[0], np.cumsum(n)])
+        plane = np.concatenate([gr.plane for gr in graphs])
+        if len(plane) == 0:
+            return [LayerContours(float(z), float(h), ()) for z, h in zip(zb, hs)]
+        patch = np.concatenate([np.full(len(gr.succ), k) for k, gr in enumerate(graphs)])
+        uv = np.concatenate([gr.uv for gr in graphs])
+        xyz = np.concatenate([gr.xyz for gr in graphs])
+        tan = np.concatenate([gr.tangent for gr in graphs])
+        kind = np.concatenate([gr.kind for gr in graphs])
+        chord = np.concatenate([gr.chord for gr in graphs])
+        succ = np.concatenate([np.where(gr.succ >= 0, gr.succ + off[k], -1)
+                               for k, gr in enumerate(graphs)])
+
+        def describe(i, msg):
+            pt = self.spec.patches[int(patch[i])]
+            x, y = xyz[i, :2]
+            return QR3DError(self.spec.file, pt.label, f"section at z = {zb[plane[i]]:g}: {msg},"
+                             f" at ({x:.4g}, {y:.4g}), (u, v) = ({uv[i, 0]:.6g}, {uv[i, 1]:.6g})")
+
+        link_terminals(plane, xyz[:, :2], succ, chord, self.link_tol, describe)
+        cnt = np.bincount(succ, minlength=len(succ))
+        if np.any(succ < 0) or np.any(cnt != 1):
+            bad = int(np.flatnonzero(succ < 0)[0]) if np.any(succ < 0) else int(np.flatnonzero(cnt != 1)[0])
+            raise describe(bad, "the contour graph is not a set of loops (internal error)")
+        lab, rank = order_loops(succ)
+        key = rank.astype(float)
+
+        # refine contour chords until each is within chord_tol of its arc
+        new = self._refine(np.flatnonzero(chord == CONTOUR), succ, plane, patch, uv, xyz,
+                           tan, lab, key, hs)
+        keep = chord != LINK
+        after = np.zeros(len(succ), dtype=bool)       # the piece's first node after a join
+        after[succ[~keep]] = True
+        P = np.concatenate([plane[keep], new[0]])
+        Lb = np.concatenate([lab[keep], new[1]])
+        K = np.concatenate([key[keep], new[2]])
+        XY = np.concatenate([xyz[keep, :2], new[3]])
+        UV = np.concatenate([uv[keep], new[4]])
+        PA = np.concatenate([patch[keep], new[5]])
+        KI = np.concatenate([kind[keep], np.full(len(new[0]), CONTOUR, dtype=np.int8)])
+        AF = np.concatenate([after[keep], np.zeros(len(new[0]), dtype=bool)])
+        o = np.lexsort((K, Lb, P))
+        P, Lb, XY, UV, PA, KI, AF = P[o], Lb[o], XY[o], UV[o], PA[o], KI[o], AF[o]
+        brk = np.flatnonzero(np.diff(Lb) != 0) + 1
+        starts = np.concatenate([[0], brk])
+        ends = np.concatenate([brk, [len(Lb)]])
+        per_plane: list[list[Loop]] = [[] for _ in zb]
+        for a, b in zip(starts.tolist(), ends.tolist()):
+            per_plane[int(P[a])].append(Loop(XY[a:b], UV[a:b], PA[a:b], KI[a:b],
+                                             np.roll(AF[a:b], -1)))
+        return [LayerContours(float(z), float(h), tuple(lp)) for z, h, lp in zip(zb, hs, per_plane)]
+
+    def _refine(self, first, succ, plane, patch, uv, xyz, tan, lab, key, hs):
+        tol = self.chord_tol
+        a = first
+        b = succ[a]
+        # pending chords, by value
+        A_xy, B_xy = xyz[a, :2], xyz[b, :2]
+        A_t, B_t = tan[a], tan[b]
+        A_uv, B_uv = uv[a], uv[b]
+        pa, pl, lb = patch[a], plane[a], lab[a]
+        k0 = key[a]
+        w = np.ones(len(a))
+        outs = [[] for _ in range(6)]
+        failed = 0
+        for rnd in range(MAX_ROUNDS + 1):
+            if not len(pa):
+                break
+            ok = chord_ok(A_xy, B_xy, A_t, B_t, CHORD_MARGIN * tol)
+            sel = ~ok
+            if not sel.any():
+                break
+            if rnd == MAX_ROUNDS:
+                failed += int(sel.sum())
+                break
+            A_xy, B_xy, A_t, B_t, A_uv, B_uv = (x[sel] for x in (A_xy, B_xy, A_t, B_t, A_uv, B_uv))
+            pa, pl, lb, k0, w = pa[sel], pl[sel], lb[sel], k0[sel], w[sel]
+            mid = 0.5 * (A_uv + B_uv)
+            # an arc may bulge further than its chord is long (a hairpin round
+            # the tip of a thin cap): look up to 4, then 16 chord lengths away
+            reach = 4.0 * np.linalg.norm(B_uv - A_uv, axis=1)
+            M_uv = np.empty_like(mid)
+            M_xy = np.empty_like(A_xy)
+            M_t = np.empty_like(A_t)
+            good = np.zeros(len(pa), dtype=bool)
+            for k in np.unique(pa):
+                m = pa == k
+                surf = self.grids[int(k)].surf
+                muv, r, ru, rv, okp = project_to_contour(surf, mid[m], hs[pl[m]], reach[m])
+                if not okp.all():
+                    f = np.flatnonzero(~okp)
+                    res = project_to_contour(surf, mid[m][f], hs[pl[m]][f], 4.0 * reach[m][f])
+                    muv[f], r[f], ru[f], rv[f], okp[f] = res
+                M_uv[m], M_xy[m] = muv, r[:, :2]
+                n = np.cross(ru, rv)
+                M_t[m] = np.column_stack([-n[:, 1], n[:, 0]])
+                good[m] = okp
+            failed += int((~good).sum())
+            # keep only points that landed on the contour; the others stay unrefined chords
+            g = good
+            km = k0[g] + 0.5 * w[g]
+            for lst, val in zip(outs, (pl[g], lb[g], km, M_xy[g], M_uv[g], pa[g])):
+                lst.append(val)
+            hw = 0.5 * w[g]
+            A_xy, B_xy = np.concatenate([A_xy[g], M_xy[g]]), np.concatenate([M_xy[g], B_xy[g]])
+            A_t, B_t = np.concatenate([A_t[g], M_t[g]]), np.concatenate([M_t[g], B_t[g]])
+            A_uv, B_uv = np.concatenate([A_uv[g], M_uv[g]]), np.concatenate([M_uv[g], B_uv[g]])
+            pa, pl, lb = (np.concatenate([x[g], x[g]]) for x in (pa, pl, lb))
+            k0 = np.concatenate([k0[g], km])
+            w = np.concatenate([hw, hw])
+        if failed:
+            self.unrefined += failed
+            zs = ", ".join(f"{z + EPS_H:g}" for z in np.unique(hs[pl]))
+            warnings.warn(f"section at z = {zs}: {failed} chord(s) could not be refined to"
+                          f" {tol:g} mm (no contour point found near their middle)",
+                          SectionWarning, stacklevel=4)
+        shapes = [(0,), (0,), (0,), (0, 2), (0, 2), (0,)]
+        return [np.concatenate(o) if o else np.zeros(s) for o, s in zip(outs, shapes)]
+
+
+def _spec(spec_or_part) -> SolidSpec:
+    if isinstance(spec_or_part, SolidSpec):
+        return spec_or_part
+    return SolidSpec.from_part(spec_or_part)
+
+
+def sections(spec: SolidSpec, zs, chord_tol: float = DEFAULT_CHORD_TOL) -> list[MultiPolygon]:
+    """The solid's sections with the planes z = zs (any order): MultiPolygons."""
+    return Slicer(_spec(spec), chord_tol).sections(zs)
+
+
+def section(spec: SolidSpec, z: float, chord_tol: float = DEFAULT_CHORD_TOL) -> MultiPolygon:
+    """The solid's section with the plane z (a shapely MultiPolygon)."""
+    return sections(spec, [z], chord_tol)[0]
+
+
+def section_contours(spec: SolidSpec, zs, chord_tol: float = DEFAULT_CHORD_TOL) -> list[LayerContours]:
+    """The oriented loops (with parameters per vertex) of each plane."""
+    return Slicer(_spec(spec), chord_tol).contours(zs)
