@@ -410,10 +410,18 @@ def check_slab(part: Part) -> None:
     solid: Slab = part.solid
     surf = part.surfaces[solid.surface]
     polys = []
+    # The format: the height-field rule holds for the surface as given; the
+    # grooves of an embedded code, cut along a k that need not be vertical,
+    # may overhang.  Only the code's own patch is exempt, and only from the
+    # normal test: its boundary (and so its footprint) is the original's.
+    q = part.qr
+    grooved = (q.embedded.get("code_patch") if q is not None and q.embedded
+               and q.surface == solid.surface and isinstance(surf, CompositeSurface) else None)
     for k, s in enumerate(surface_patches(surf)):
         label = _surface_label(solid.surface, surf, k)
         _check_above(s, solid.base_z, file, label)
-        _check_up(s, file, label)
+        if k != grooved:
+            _check_up(s, file, label)
         ring = _footprint_ring(s)
         poly = Polygon(ring)
         if not poly.is_valid or poly.area <= 0:

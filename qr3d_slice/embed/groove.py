@@ -28,9 +28,17 @@ from .knots import CodeKnots
 from .obscurance import HeightField, obscurance
 from .refine import RefinedSurface
 
-D_MAX_MODULES = 3.0   # d_max = 3 l_m (calibrated against the paper's Table 1: bench/bench_embed.py)
+# d_max, the reach of rho (eq. 3).  Calibrated against the paper's Table 1
+# (bench/bench_embed.py): with exact ray/surface hits, rho of a wall 0.6 mm
+# away is ~0.5 for d_max of a few modules, and no groove depth ever gets
+# W below Ob_lim ~ 0.15; only when rho(d) ~ 0 for every hit inside the code
+# region (d_max >> the region) do the offset counts land within +-1 of the
+# paper's (WAVE 0.14 -> 4, TABLET 0.15 -> 4, 0.18 -> 4, 0.20 -> 3).  W is
+# then the cosine-weighted fraction of sky a grooved point sees: ambient
+# occlusion by the code's own walls.  1 m is "unbounded" at part scale.
+D_MAX_MM = 1000.0
 N_RAYS = 64
-FIELD_STEP = 1 / 6    # height-field spacing, in modules
+FIELD_STEP = 1 / 8    # height-field spacing, in modules (walls are 0.1 module wide)
 FIELD_MARGIN = 1.0    # modules of surface around code and buffer zone that may occlude
 
 
@@ -67,7 +75,7 @@ class GrooveState:
                  rs: RefinedSurface, *, d_max: float | None = None, n_rays: int = N_RAYS):
         self.frame, self.grid, self.rs = frame, grid, rs
         self.lm = grid.module_mm
-        self.d_max = D_MAX_MODULES * self.lm if d_max is None else d_max
+        self.d_max = D_MAX_MM if d_max is None else d_max
         self.n_rays = n_rays
         mid = rs.middle
         self.shape = mid.shape
@@ -94,16 +102,10 @@ class GrooveState:
         """Offset all offset points (or those flagged) by one more l_m."""
         self.d[self.flat if which is None else self.flat[which]] += self.lm
 
-    voxel_cells = 0
-
     def field(self) -> HeightField:
         h = self._heights.copy()
         if self._hb is not None:
             h[self._hidx.as_tuple()] -= self._hb @ self.d
-        if self.voxel_cells > 1:
-            from scipy.ndimage import maximum_filter
-            h = maximum_filter(np.nan_to_num(h, nan=-1e9), size=self.voxel_cells, mode="nearest")
-            h[h < -1e8] = np.nan
         return HeightField(*self._geometry, h)
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
@@ -115,8 +117,7 @@ class GrooveState:
 
     def obscurance(self) -> np.ndarray:
         pts, nrm = self.points()
-        off = max(1e-6, (self.voxel_cells - 1) * self._geometry[2])
-        return obscurance(pts, nrm, self.field(), n_rays=self.n_rays, d_max=self.d_max, offset=off)
+        return obscurance(pts, nrm, self.field(), n_rays=self.n_rays, d_max=self.d_max)
 
     def grooved(self) -> BSplineSurface:
         mid = self.rs.middle
