@@ -126,7 +126,8 @@ class Link:
         self._quiet_since = clock()    # last meaningful line received or line sent
         self._last_temps = 0.0
         self._last_poll = 0.0
-        self._prev = None              # what the next "ok" belongs to (see _classify_ok)
+        self._prev = None              # what the next "ok" belongs to (see _on_ok)
+        self._last_error: LineError | None = None
         self._token = 0
         self._stale_fences: set[int] = set()
         # streaming state
@@ -267,7 +268,8 @@ class Link:
                             "or the firmware is not Marlin?)")
 
     # ============================================================== syncing
-    def _sync(self, pre: list[str], expect: int | None, timeout: float) -> _Window:
+    def _sync(self, pre: list[str], expect: int | None, timeout: float,
+              first_error: LineError | None = None) -> _Window:
         """Learn the firmware's position and collect every pending answer.
 
         ``expect``: the number a Resend already asked for, or None when the
@@ -283,7 +285,7 @@ class Link:
         """
         for text in pre:
             self._write(text)
-        w = _Window(resend=expect)
+        w = _Window(resend=expect, first_error=first_error)
         mine: set[int] = set()
 
         def send_probe():
@@ -368,7 +370,8 @@ class Link:
         self.stats.recoveries += count
         self.log.event(f"recovery ({reason}); in flight: {[l.n for l in self.inflight]}")
         try:
-            w = self._sync([], expect, timeout=self.timeout)
+            w = self._sync([], expect, timeout=self.timeout,
+                           first_error=self._last_error if expect is not None else None)
         except NotResponding:
             raise NotResponding(f"the printer stopped responding ({reason})") from None
         fw_last = w.resend - 1
@@ -422,7 +425,8 @@ class Link:
             else:
                 self.stats.anomalies.append(
                     f"{surplus} unnumbered command(s) ran during recovery; cannot tell which of "
-                    f"{[self._label(l) for l in cands]}; re-sending them (one may run twice)")
+                    f"{[self._label(l) for l in cands]}; re-sending them, so one may run twice "
+                    "(for an absolute G0/G1 the repeat is a zero-length move)")
             self.listener.on_note(self.stats.anomalies[-1])
         self.inflight.clear()
         self.inflight_bytes = 0
@@ -559,6 +563,9 @@ class Link:
         elif isinstance(r, Start):
             raise PrinterReset("the printer restarted in the middle of the job "
                                "(reset, power or watchdog); its queue and position are lost")
+        elif isinstance(r, LineError):
+            self._last_error = r       # Marlin prints it just before its Resend
+            self._prev = None
         elif not isinstance(r, Noise):
             self._prev = None
 

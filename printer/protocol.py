@@ -138,6 +138,7 @@ _ADV_P = re.compile(r"\bP(\d+)")
 _ADV_B = re.compile(r"\bB(\d+)")
 _UNKNOWN = re.compile(r'Unknown command:\s*"?(.*?)"?\s*$')
 _FENCE = re.compile(FENCE_CODE + r" Q(\d+)")
+_JUNK = re.compile(r"^[^\x20-\x7e]+")
 
 # Lower-case fragments of messages after which Marlin is dead or stopped.
 _FATAL = (
@@ -190,7 +191,8 @@ def fence_token(command: str) -> int | None:
 
 def parse_response(line: str) -> Response:
     """Classify one line received from the firmware."""
-    s = line.strip()
+    # Boot garbage often shares a line with what follows it ("\xfe\xffstart").
+    s = _JUNK.sub("", line).strip()
     low = s.lower()
     if not s:
         return Noise(s)

@@ -85,6 +85,7 @@ def test_other_lines():
     assert parse_response('echo:Unknown command: "M8888 Q3"') == Unknown("M8888 Q3")
     assert parse_response("echo:SD card ok") == Echo("SD card ok")
     assert parse_response("start") == Start()
+    assert parse_response("\x00\xfe\xff\x1bstart") == Start()      # boot garbage in front
     assert isinstance(parse_response("Error:Some new complaint"), FirmwareError)
     assert isinstance(parse_response("\xfe\xffgarbage"), Noise)
     assert isinstance(parse_response("okay then"), Noise)   # not an "ok"

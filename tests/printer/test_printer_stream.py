@@ -1,0 +1,136 @@
+"""End-to-end streaming to the simulated Marlin: exactly once, in order, under faults."""
+import pytest
+
+from printer.link import Link, Listener
+from printer_helpers import executed_texts, firmware, fresh_name, job_texts, sim_url, stream
+
+
+class Temps(Listener):
+    def __init__(self):
+        self.reports = []
+
+    def on_temps(self, temps):
+        self.reports.append(temps)
+
+
+@pytest.mark.parametrize("fast", [False, True], ids=["safe", "fast"])
+def test_clean_job_runs_every_line_once_in_order(job3000, fast):
+    name = fresh_name()
+    seen = Temps()
+    link, stats = stream(sim_url(name), job3000, fast=fast, listener=seen)
+    fw = firmware(name)
+    assert executed_texts(fw) == job_texts(job3000)
+    # every job line ran numbered, numbers strictly increasing
+    ns = [e.n for e in fw.executed if e.known and not e.text.startswith("M110")]
+    assert None not in ns and ns == sorted(ns)
+    assert stats.resends == 0 and stats.recoveries == 0
+    # M109/M190 wait reports and M105 polls were parsed
+    assert any(t["T"][1] == 210 and t["T"][0] > 200 for t in seen.reports)
+    assert any(t["B"][1] == 60 for t in seen.reports)
+    assert fw.stats["rx_overflow"] == 0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_safe_mode_exactly_once_under_noise(job1500, seed):
+    name = fresh_name()
+    url = sim_url(name, seed=seed, corrupt=0.01, drop_ok=0.005, noise=0.005)
+    link, stats = stream(url, job1500, fast=False)
+    fw = firmware(name)
+    assert executed_texts(fw) == job_texts(job1500)
+    assert not [e for e in fw.executed if e.n is None and e.known and e.text != "M105"]
+    assert fw.stats["line_errors"] > 0 and stats.resends > 0    # faults did happen
+    assert stats.anomalies == []
+
+
+def test_safe_mode_exactly_once_newer_marlin_and_byte_rate(job1500):
+    # dup_tolerant: 2.1.x builds that drop a repeat of the last two numbers silently
+    name = fresh_name()
+    url = sim_url(name, seed=5, corrupt=0.01, drop_ok=0.005, dup_tolerant=1, baud=1000000)
+    link, stats = stream(url, job1500, fast=False)
+    assert executed_texts(firmware(name)) == job_texts(job1500)
+
+
+@pytest.mark.parametrize("seed,adv", [(1, 1), (2, 1), (3, 0)])
+def test_fast_mode_under_noise(job1500, seed, adv):
+    """Fast mode's guarantee (docs/printer.md): every line runs exactly once; a line
+    may run early only when Marlin's RX drain cut it and its tail ran, and each such
+    line is reported."""
+    name = fresh_name()
+    url = sim_url(name, seed=seed, corrupt=0.01, drop_ok=0.005, noise=0.005, advanced_ok=adv,
+                  baud=1000000, txblock=0)
+    link, stats = stream(url, job1500, fast=True)
+    got, want = executed_texts(firmware(name)), job_texts(job1500)
+    assert sorted(got) == sorted(want)
+    early = [a for a in stats.anomalies if "ran out of order" in a]
+    assert not [a for a in stats.anomalies if "may run twice" in a]
+    if not early:
+        assert got == want
+    assert link.advanced == bool(adv)
+
+
+class _FlipFirstN:
+    """Port proxy: on the k-th job line, turn its leading 'N' into 'n' (one bit flip).
+
+    Marlin 2.1's parser is case-insensitive, but its line-number check is not:
+    the line runs as an unnumbered command and answers a plain ok.
+    """
+
+    def __init__(self, port, k):
+        self.port, self.k, self.seen = port, k, 0
+
+    def write(self, data):
+        if data.startswith(b"N") and b" G1 " in data:
+            self.seen += 1
+            if self.seen == self.k:
+                data = b"n" + data[1:]
+        return self.port.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.port, name)
+
+    def __setattr__(self, name, value):
+        if name in ("port", "k", "seen"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.port, name, value)
+
+
+def _stream_flipped(lines, fast, k=300):
+    import serial
+    from printer.gcode import parse_job
+    name = fresh_name()
+    port = _FlipFirstN(serial.serial_for_url(sim_url(name)), k)
+    try:
+        link = Link(port, fast=fast, timeout=0.2)
+        link.connect(boot_wait=1.0, quiet=0.05)
+        stats = link.stream(parse_job(lines))
+    finally:
+        port.close()
+    fw = firmware(name)
+    assert [e for e in fw.executed if e.n is None and e.text.startswith("G1")]  # it did run unnumbered
+    return fw, stats
+
+
+def test_line_run_unnumbered_is_not_run_again(job1500):
+    fw, stats = _stream_flipped(job1500, fast=False)
+    assert executed_texts(fw) == job_texts(job1500)
+    assert stats.fills == 1
+
+
+def test_fast_mode_line_run_unnumbered_is_detected(job1500):
+    """In fast mode the late ok of a line run unnumbered can look like the tail of the
+    next line cut by a drain; the link then re-sends and says so (docs/printer.md)."""
+    fw, stats = _stream_flipped(job1500, fast=True)
+    got, want = executed_texts(fw), job_texts(job1500)
+    if got != want:
+        assert [a for a in stats.anomalies if "may run twice" in a]
+        dup = [i for i in range(1, len(got)) if got[i] == got[i - 1]]
+        assert len(dup) == 1 and got[:dup[0]] + got[dup[0] + 1:] == want   # a back-to-back repeat
+
+
+def test_resume_numbering_starts_at_requested_line(job1500):
+    name = fresh_name()
+    start = 700
+    link, _ = stream(sim_url(name), job1500, start=start - 1)
+    assert executed_texts(firmware(name)) == job_texts(job1500)[start - 1:]
+    assert link.last_done_line() == len(job_texts(job1500))
