@@ -29,6 +29,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("check a part file and print a summary", "qr3d_slice.cli:validate"),
     "profiles": ("list the bundled profiles, or show one resolved", "qr3d_slice.cli:profiles"),
     "embed": ("groove the part's QR code into its surface", "qr3d_slice.embed.cli:embed_cmd"),
+    "slice": ("embed, slice and write G-code", "qr3d_slice.commands:slice_cmd"),
+    "export": ("write the (embedded) solid as STL or 3MF", "qr3d_slice.commands:export_cmd"),
+    "print": ("embed, slice and stream to a printer", "qr3d_slice.commands:print_cmd"),
+    "stream": ("stream a G-code file to a printer", "qr3d_slice.commands:stream_cmd"),
 }
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
