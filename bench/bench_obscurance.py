@@ -1,0 +1,140 @@
+"""Benchmark of `qr3d_slice.embed.obscurance` on a synthetic grooved 33x33 code.
+
+Scene: a 33x33 module pattern (three finder patterns, the rest pseudo-random
+from a fixed seed), l_m = 1.2 mm, grooved to a depth D with walls sloped over
+0.1 l_m, on a gently curved base surface, sampled at dx = l_m/10 = 0.12 mm over
+the code plus a margin of d_max.  Points: the offset points of the paper's
+1:4:4:1 module grid whose four surrounding cells are black, with normals from
+the height field; subsampled/padded to 6000 points.
+
+Prints, per (depth, d_max): time per `obscurance` call (best of a few),
+points x rays per second, the mean active work, and the speed ratio against
+the brute-force reference on a subset of the same rays (and their agreement).
+
+    /work/venv/bin/python bench/bench_obscurance.py [--quick]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from qr3d_slice.embed.obscurance import (HeightField, first_hit, first_hit_bruteforce,
+                                         obscurance, ray_distances, rho)
+
+L_M = 1.2
+N_MOD = 33
+
+
+def module_pattern(n=N_MOD, seed=7):
+    rng = np.random.default_rng(seed)
+    m = rng.random((n, n)) < 0.5
+    finder = np.zeros((7, 7), bool)
+    finder[[0, 6], :] = finder[:, [0, 6]] = True
+    finder[2:5, 2:5] = True
+    for (i, j) in ((0, 0), (0, n - 7), (n - 7, 0)):
+        # white separator around the finder, then the finder itself
+        m[max(i - 1, 0):i + 8, max(j - 1, 0):j + 8] = False
+        m[i:i + 7, j:j + 7] = finder
+    return m  # m[ix, iy]: module column ix along x, row iy along y
+
+
+def scene(depth, d_max, dx=L_M / 10, n_points=6000):
+    black = module_pattern()
+    half = N_MOD * L_M / 2
+    margin = d_max + dx
+    x0 = -half - margin
+    nx = int(np.ceil(2 * (half + margin) / dx)) + 1
+    xs = x0 + dx * np.arange(nx)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    # black indicator on the sample grid, then a wall sloped over 0.1 l_m
+    mi = np.floor((X + half) / L_M).astype(int)
+    mj = np.floor((Y + half) / L_M).astype(int)
+    inside = (mi >= 0) & (mi < N_MOD) & (mj >= 0) & (mj < N_MOD)
+    blk = np.zeros_like(X, bool)
+    blk[inside] = black[mi[inside], mj[inside]]
+    into = distance_transform_edt(blk) * dx  # distance into black from white
+    groove = depth * np.clip(into / (0.1 * L_M), 0.0, 1.0)
+    base = 0.004 * X ** 2 - 0.002 * Y ** 2 + 0.3 * np.sin(X / 7.0)
+    field = HeightField(x0, x0, dx, base - groove)
+    # offset points: nodes of the 1:4:4:1 grid with four black cells around
+    frac = np.array([0.0, 0.1, 0.5, 0.9])
+    nodes = (np.arange(N_MOD)[:, None] + frac[None, :]).ravel()
+    nodes = np.append(nodes, N_MOD)  # in module units
+    cells_b = np.repeat(black, 4, axis=0)[:, :]
+    cells_b = np.repeat(cells_b, 4, axis=1)  # fine cells (4 per module per axis)
+    padded = np.pad(cells_b, 1)
+    four = padded[:-1, :-1] & padded[1:, :-1] & padded[:-1, 1:] & padded[1:, 1:]
+    pi, pj = np.nonzero(four)
+    px = nodes[pi] * L_M - half
+    py = nodes[pj] * L_M - half
+    rng = np.random.default_rng(3)
+    if len(px) >= n_points:
+        sel = rng.choice(len(px), n_points, replace=False)
+    else:
+        sel = np.concatenate([np.arange(len(px)),
+                              rng.choice(len(px), n_points - len(px))])
+    px, py = px[sel], py[sel]
+    # offset points sit on the groove floor (the grid wall samples are sloped)
+    pz = field.height(px, py)
+    e = 1e-3
+    gx = (field.height(px + e, py) - field.height(px - e, py)) / (2 * e)
+    gy = (field.height(px, py + e) - field.height(px, py - e)) / (2 * e)
+    nrm = np.stack([-gx, -gy, np.ones_like(gx)], axis=1)
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    return field, np.stack([px, py, pz], axis=1), nrm, len(sel)
+
+
+def best_of(fn, repeat):
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def main(argv):
+    quick = "--quick" in argv
+    n_rays = 64
+    cases = [(1.2, 3.6), (1.2, 6.0), (4.8, 6.0)] if not quick else [(1.2, 3.6)]
+    print(f"obscurance benchmark: {N_MOD}x{N_MOD} code, l_m={L_M} mm, dx={L_M / 10:.2f} mm, "
+          f"n_rays={n_rays}")
+    for depth, d_max in cases:
+        field, P, Nn, n_pts = scene(depth, d_max)
+        # warm the per-field caches (cell table, reach bound) as the embedding would
+        obscurance(P[:10], Nn[:10], field, n_rays=n_rays, d_max=d_max)
+        secs, W = best_of(lambda: obscurance(P, Nn, field, n_rays=n_rays, d_max=d_max),
+                          1 if quick else 3)
+        rays = P.shape[0] * n_rays
+        # brute force on a subset of points
+        sub = np.random.default_rng(0).choice(P.shape[0], 12 if quick else 40, replace=False)
+        t = time.perf_counter()
+        d_bf = ray_distances(P[sub], Nn[sub], field, n_rays=n_rays, d_max=d_max,
+                             tracer=first_hit_bruteforce)
+        t_bf = time.perf_counter() - t
+        t = time.perf_counter()
+        d_dda = ray_distances(P[sub], Nn[sub], field, n_rays=n_rays, d_max=d_max)
+        t_dda_sub = time.perf_counter() - t
+        fin = np.isfinite(d_bf) & np.isfinite(d_dda)
+        agree = ((np.isfinite(d_bf) == np.isfinite(d_dda)).all()
+                 and (not fin.any() or np.abs(d_bf[fin] - d_dda[fin]).max() < 1e-9))
+        per_ray_bf = t_bf / d_bf.size
+        per_ray = secs / rays
+        hit = np.isfinite(ray_distances(P[:500], Nn[:500], field, n_rays=n_rays,
+                                        d_max=d_max)).mean()
+        print(f"depth {depth:.1f} mm, d_max {d_max:.1f} mm, grid {field.shape}: "
+              f"{P.shape[0]} pts x {n_rays} rays in {secs * 1e3:.0f} ms "
+              f"= {rays / secs / 1e6:.2f} M rays/s; W mean {W.mean():.3f} "
+              f"(< 0.14: {(W < 0.14).mean():.0%}); hit fraction {hit:.2f}")
+        print(f"    brute force on {d_bf.size} rays: {t_bf:.2f} s "
+              f"= {1 / per_ray_bf / 1e3:.1f} k rays/s; DDA on the same subset "
+              f"{t_dda_sub * 1e3:.1f} ms; ratio per ray (full call) {per_ray_bf / per_ray:.0f}x; "
+              f"agree to 1e-9: {agree}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,610 @@
+"""Obscurance W(P) of grooved points (the paper, section 5, eqs. (2)-(4)).
+
+    W(P) = 1/pi  int_{hemisphere} rho(d(P, w)) cos(theta) dw          (2)
+
+    rho(d) = 1 - ((1 + b)/(a d + 1)^2 - b)  for d <= d_max, 1 otherwise  (3)
+    a = (sqrt((1 + b)/b) - 1)/d_max,  b = 0.1
+
+    W(P) ~ 1/N sum_i rho(d_i),   cosine-weighted Halton directions      (4)
+
+d(P, w) is the distance from P along w to the first hit on the surface
+(infinite if none).  W = 1 means completely open; W = 0 fully occluded at
+zero distance.  rho(0) = 0, rho(d_max) = 1, and rho is increasing in between
+(an inverse-square fall-off of the occluder's shading, shifted by b so that
+it reaches 1 at d_max and joins the constant 1 continuously).
+
+What d_max means physically
+---------------------------
+d_max is the radius of the neighbourhood that shades P: a wall closer than
+d_max along a ray darkens P, more the closer it is; anything farther away
+(or no hit at all) counts as open sky, rho = 1.  It models ambient light that
+reaches the groove floor after bouncing off distant geometry anyway, and it is
+what makes W a *local* property of the groove: it must be larger than the
+groove widths that are meant to shade (a module-wide groove is l_m wide, a
+finder core 3 l_m) and smaller than the scale of the part's own curvature, or
+the whole curved code would read as dark.  A few module widths (3-5 l_m, i.e.
+3.6-6 mm at l_m = 1.2 mm) is the useful range.  It is also what bounds the
+work: a ray is never traced past d_max.
+
+Geometry: a height field in the QR frame
+----------------------------------------
+Near the code the (grooved) surface is a graph z = h(x, y) over the xy plane
+of the 3D QR frame (k = z, grooves go along -k); material lies *below* it.
+The caller samples it on a regular grid (`HeightField`); NaN samples mean "no
+surface here".  Cell (i, j) spans [x0 + i dx, x0 + (i+1) dx] x [y0 + j dx,
+y0 + (j+1) dx]; its surface is the bilinear interpolant of its 4 corner
+samples, and a cell with any NaN corner is empty (never hit).  Outside the
+grid there is no occluder.
+
+Only *entering* crossings count: a hit is where the ray passes from above the
+interpolated surface to below it (into the material).  A ray that starts a
+hair below the interpolant -- the sampled surface deviates from the B-spline
+by O(curvature dx^2), so a point on the true surface can lie just under it --
+is not stopped at t = 0: it leaves the material and is traced on.  The origin
+is moved by ``offset`` along the normal as usual.
+
+Why the traversal is exact
+--------------------------
+The paper voxelises the surface and walks voxels with Amanatides & Woo's
+algorithm; here the voxel column over each height-field cell is the voxel,
+and the walk is the same 2-D DDA (Amanatides & Woo, "A fast voxel traversal
+algorithm for ray tracing", 1987) over the cells of the xy grid: it visits,
+in order of increasing t, exactly the cells whose closed square the ray's xy
+projection meets, with the entry and exit parameters [t_in, t_out] of each.
+Inside one cell the surface is h(u, v) = h00 + e u + f v + g u v with u, v
+linear in t along the ray, so F(t) = z(t) - h(u(t), v(t)) is a *quadratic*
+in t (the g u v term gives the t^2).  A quadratic has at most one root where
+it decreases, F' = -sqrt(disc) < 0, which is solved in closed form (in the
+cancellation-free form).  The first cell in traversal order that has such a
+root in [t_in, t_out] holds the first hit.  Nothing is sampled and there is
+no step size: the result is the exact first entering intersection with the
+bilinear surface, to rounding.  The only approximation is the bilinear
+interpolant itself versus the B-spline, O(curvature dx^2), which the caller
+controls with dx.  Bilinear patches of neighbouring cells agree on their
+shared edge, so the surface is continuous and no ray leaks between cells.
+
+Two exact prunings keep the walk short: a cell is solved only if the ray
+dips below the cell's highest corner within it (the bilinear patch never
+exceeds its corners), and a ray is cut where it rises above the highest
+sample within its reach (a rising ray above everything it can reach can no
+longer enter the material); rays start where a descending ray first drops to
+that height.  Everything is vectorised over all N x n_rays rays at once: each
+DDA step is one round of numpy operations over the still-active rays, which
+are compacted as they finish; there is no per-ray Python loop.
+
+Default n_rays = 64
+-------------------
+With the same 64 Halton directions at every point, W of a groove floor is
+within about 0.01-0.02 (absolute) of the converged integral for the slot and
+pit geometries of the tests (the 1024-ray value is within ~1 % of the
+quadrature reference); the embedding compares W to Ob_lim = 0.14 to decide
+whether a point is dark enough, and 64 rays resolve that decision while
+keeping one evaluation of ~6000 points well under the time budget.  Increase
+it for pictures of the obscurance map, not for the grooving decision.
+
+`first_hit_bruteforce` and `obscurance_bruteforce` are the references for the
+tests and the benchmark: every ray against every cell, no traversal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from scipy.ndimage import maximum_filter
+
+from .halton import cosine_hemisphere, orthonormal_frames
+
+__all__ = [
+    "HeightField",
+    "rho",
+    "first_hit",
+    "first_hit_bruteforce",
+    "ray_distances",
+    "obscurance",
+    "obscurance_bruteforce",
+]
+
+_STATS = None     # a dict here collects walk statistics (benchmarks)
+_CHUNK = 1 << 14  # rays walked together: their state stays in L2
+_COMPACT = 3      # compact the active rays once 1/_COMPACT of them are done
+_FLUSH = 2        # solve the collected candidate cells every _FLUSH steps
+_PAD = 2          # empty cells around the grid in the cell tables
+_BIG = 1e300      # "never" for a crossing parameter, finite so that 0 * _BIG = 0
+
+
+# --------------------------------------------------------------------------
+# the height field
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class HeightField:
+    """Heights z = h(x, y) sampled at (x0 + i dx, y0 + j dx): heights[i, j].
+
+    ``heights`` is (nx, ny) with nx, ny >= 2; NaN = no surface (a cell with
+    any NaN corner is empty).  The array is copied and frozen.
+    """
+
+    x0: float
+    y0: float
+    dx: float
+    heights: np.ndarray
+
+    def __post_init__(self):
+        h = np.array(self.heights, dtype=float)
+        if h.ndim != 2 or h.shape[0] < 2 or h.shape[1] < 2:
+            raise ValueError(f"heights must be (nx, ny) with nx, ny >= 2, got {h.shape}")
+        if np.isinf(h).any():
+            raise ValueError("heights must be finite or NaN")
+        if not (np.isfinite(self.dx) and self.dx > 0):
+            raise ValueError(f"dx must be positive, got {self.dx!r}")
+        if not (np.isfinite(self.x0) and np.isfinite(self.y0)):
+            raise ValueError("x0, y0 must be finite")
+        h.setflags(write=False)
+        object.__setattr__(self, "heights", h)
+        object.__setattr__(self, "x0", float(self.x0))
+        object.__setattr__(self, "y0", float(self.y0))
+        object.__setattr__(self, "dx", float(self.dx))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.heights.shape
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the sampled region."""
+        nx, ny = self.shape
+        return (self.x0, self.x0 + (nx - 1) * self.dx,
+                self.y0, self.y0 + (ny - 1) * self.dx)
+
+    @cached_property
+    def _cells(self):
+        """Per cell: bilinear coefficients and the highest corner.
+
+        Cells are indexed on the grid padded by _PAD empty cells on each
+        side, flat index (i+P)*(ny-1+2P) + (j+P) for cell (i, j): a ray that
+        steps off the grid (rounding at the exit, and the one step a ray takes
+        after it is done) lands in an empty cell, never in the next row.  coef[:, c] = (h00, e, f, g) with h(u, v) = h00 + e u + f v +
+        g u v on the unit square; cmax[c] = -inf for empty cells.  Also the
+        unpadded (nx-1, ny-1) cell maxima.
+        """
+        h = self.heights
+        nx, ny = h.shape
+        h00, h10, h01, h11 = h[:-1, :-1], h[1:, :-1], h[:-1, 1:], h[1:, 1:]
+        P = _PAD
+        coef = np.zeros((nx - 1 + 2 * P, ny - 1 + 2 * P, 4))
+        coef[P:-P, P:-P] = np.stack([h00, h10 - h00, h01 - h00, h00 - h10 - h01 + h11],
+                                    axis=-1)
+        cmax = np.maximum(np.maximum(h00, h10), np.maximum(h01, h11))
+        empty = np.isnan(cmax)
+        cmax = np.where(empty, -np.inf, cmax)
+        coef[P:-P, P:-P][empty] = 0.0
+        cmax_pad = np.full(coef.shape[:2], -np.inf)
+        cmax_pad[P:-P, P:-P] = cmax
+        return np.ascontiguousarray(coef.reshape(-1, 4).T), cmax_pad.ravel(), cmax
+
+    @cached_property
+    def _bound_cache(self) -> dict:
+        return {}
+
+    def _reach_max(self, r_cells: int) -> np.ndarray:
+        """Max cell height within r_cells (Chebyshev) of each cell: (nx-1, ny-1)."""
+        cache = self._bound_cache
+        if r_cells not in cache:
+            cmax = self._cells[2]
+            if 2 * r_cells + 1 >= max(cmax.shape):
+                out = np.full(cmax.shape, cmax.max())
+            else:
+                out = maximum_filter(cmax, size=2 * r_cells + 1, mode="constant",
+                                     cval=-np.inf)
+            if len(cache) > 8:
+                cache.clear()
+            cache[r_cells] = out
+        return cache[r_cells]
+
+    def height(self, x, y) -> np.ndarray:
+        """The bilinear surface at (x, y); NaN outside the grid or in empty cells."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        nx, ny = self.shape
+        gx = (x - self.x0) / self.dx
+        gy = (y - self.y0) / self.dx
+        inside = (gx >= 0) & (gx <= nx - 1) & (gy >= 0) & (gy <= ny - 1)
+        ix = np.clip(np.floor(np.where(inside, gx, 0)), 0, nx - 2).astype(np.int64)
+        iy = np.clip(np.floor(np.where(inside, gy, 0)), 0, ny - 2).astype(np.int64)
+        coef, cmax, _ = self._cells
+        c = (ix + _PAD) * (ny - 1 + 2 * _PAD) + (iy + _PAD)
+        u, v = gx - ix, gy - iy
+        h00, e, f, g = coef[:, c]
+        z = h00 + e * u + f * v + g * u * v
+        return np.where(inside & np.isfinite(cmax[c]), z, np.nan)
+
+
+# --------------------------------------------------------------------------
+# rho and the estimate
+# --------------------------------------------------------------------------
+
+def rho(d, d_max: float, b: float = 0.1) -> np.ndarray:
+    """Eq. (3): 0 at d = 0, 1 at d = d_max and beyond (and for misses, d = inf)."""
+    if not (np.isfinite(d_max) and d_max > 0):
+        raise ValueError(f"d_max must be positive and finite, got {d_max!r}")
+    if not (np.isfinite(b) and b > 0):
+        raise ValueError(f"b must be positive, got {b!r}")
+    d = np.asarray(d, dtype=float)
+    a = (np.sqrt((1.0 + b) / b) - 1.0) / d_max
+    near = d <= d_max
+    val = 1.0 - ((1.0 + b) / (a * np.where(near, d, 0.0) + 1.0) ** 2 - b)
+    return np.where(near, np.clip(val, 0.0, 1.0), 1.0)
+
+
+def _check_rays(points, normals):
+    p = np.asarray(points, dtype=float)
+    n = np.asarray(normals, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or n.shape != p.shape:
+        raise ValueError(f"points and normals must both be (N, 3), got {p.shape}, {n.shape}")
+    if not (np.isfinite(p).all() and np.isfinite(n).all()):
+        raise ValueError("points and normals must be finite")
+    length = np.linalg.norm(n, axis=1)
+    if p.shape[0] and length.min() < 1e-12:
+        raise ValueError("normals must be non-zero")
+    return p, n / length[:, None]
+
+
+def _halton_rays(points, normals, n_rays, offset):
+    """The rays of eq. (4): origins and directions as six flat (N*n_rays,) arrays.
+
+    Ray k of point i is entry i*n_rays + k; the directions are those of
+    `halton.hemisphere_directions`, built component by component.
+    """
+    if int(n_rays) != n_rays or n_rays < 1:
+        raise ValueError(f"n_rays must be a positive integer, got {n_rays!r}")
+    if not (np.isfinite(offset) and offset >= 0):
+        raise ValueError(f"offset must be finite and >= 0, got {offset!r}")
+    n_rays = int(n_rays)
+    p, n = _check_rays(points, normals)
+    lx, ly, lz = cosine_hemisphere(n_rays).T
+    t, b, n = orthonormal_frames(n)
+    dirs = [(lx * t[:, k:k + 1] + ly * b[:, k:k + 1] + lz * n[:, k:k + 1]).ravel()
+            for k in range(3)]
+    orgs = [np.repeat(p[:, k] + offset * n[:, k], n_rays) for k in range(3)]
+    return orgs, dirs, p.shape[0], n_rays
+
+
+def ray_distances(points, normals, field: HeightField, *, n_rays: int = 64,
+                  d_max: float, offset: float = 1e-6, tracer=None) -> np.ndarray:
+    """Distances to the first hit of the n_rays Halton rays of each point: (N, n_rays).
+
+    Rays start at P + offset n; a ray with no hit within d_max gets inf.
+    ``tracer`` (default `first_hit`) is called as tracer(field, origins,
+    dirs, d_max) with (M, 3) arrays.
+    """
+    if not (np.isfinite(d_max) and d_max > 0):
+        raise ValueError(f"d_max must be positive and finite, got {d_max!r}")
+    orgs, dirs, n_pts, n_rays = _halton_rays(points, normals, n_rays, offset)
+    if tracer is None:
+        d = _trace(field, *orgs, *dirs, float(d_max))
+    else:
+        d = tracer(field, np.stack(orgs, axis=1), np.stack(dirs, axis=1), d_max)
+    return np.asarray(d, dtype=float).reshape(n_pts, n_rays)
+
+
+def obscurance(points, normals, field: HeightField, *, n_rays: int = 64,
+               d_max: float, b: float = 0.1, offset: float = 1e-6) -> np.ndarray:
+    """W(P) of eq. (4) at each point: (N,).  Frame coordinates throughout.
+
+    points, normals: (N, 3) in the frame of ``field`` (normals need not be
+    unit; they orient the hemisphere).  d_max, b: eq. (3).  offset: the rays
+    start at P + offset * n.
+    """
+    d = ray_distances(points, normals, field, n_rays=n_rays, d_max=d_max, offset=offset)
+    return rho(d, d_max, b).mean(axis=1)
+
+
+def obscurance_bruteforce(points, normals, field: HeightField, *, n_rays: int = 64,
+                          d_max: float, b: float = 0.1, offset: float = 1e-6) -> np.ndarray:
+    """`obscurance` with every ray tested against every cell it could touch (slow)."""
+    d = ray_distances(points, normals, field, n_rays=n_rays, d_max=d_max, offset=offset,
+                      tracer=first_hit_bruteforce)
+    return rho(d, d_max, b).mean(axis=1)
+
+
+# --------------------------------------------------------------------------
+# the traversal
+# --------------------------------------------------------------------------
+
+def _check_trace_args(origins, dirs, t_max):
+    o = np.asarray(origins, dtype=float)
+    d = np.asarray(dirs, dtype=float)
+    if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
+        raise ValueError(f"origins and dirs must both be (M, 3), got {o.shape}, {d.shape}")
+    if not (np.isfinite(o).all() and np.isfinite(d).all()):
+        raise ValueError("origins and dirs must be finite")
+    if not (np.isfinite(t_max) and t_max >= 0):
+        raise ValueError(f"t_max must be finite and >= 0, got {t_max!r}")
+    return o, d
+
+
+def first_hit(field: HeightField, origins, dirs, t_max: float) -> np.ndarray:
+    """Ray parameter t of the first entering hit in [0, t_max], inf if none: (M,).
+
+    Rays o + t d, (M, 3) each (d unit for t to be a distance).  Amanatides-Woo
+    2-D DDA over the cells with the exact bilinear test per cell; see the
+    module docstring.
+    """
+    o, d = _check_trace_args(origins, dirs, t_max)
+    cols = [np.ascontiguousarray(a[:, k]) for a in (o, d) for k in range(3)]
+    return _trace(field, *cols, float(t_max))
+
+
+def _trace(field, ox, oy, oz, vx, vy, vz, t_max):
+    m = ox.shape[0]
+    out = np.full(m, np.inf)
+    cmax2 = field._cells[2]
+    if m == 0 or not np.isfinite(cmax2).any():
+        return out
+    # the reach bound: the highest cell within the xy reach of each origin
+    dx = field.dx
+    reach = t_max * float(np.sqrt((vx * vx + vy * vy).max()))
+    bound_map = field._reach_max(int(np.ceil(reach / dx)) + 1)
+    nxc, nyc = bound_map.shape
+    gx = np.floor((ox - field.x0) / dx)
+    gy = np.floor((oy - field.y0) / dx)
+    inside = (gx >= 0) & (gx < nxc) & (gy >= 0) & (gy < nyc)
+    bound = np.where(inside, bound_map[np.clip(gx, 0, nxc - 1).astype(np.intp),
+                                       np.clip(gy, 0, nyc - 1).astype(np.intp)],
+                     cmax2.max())
+    for s in range(0, m, _CHUNK):
+        sl = slice(s, min(s + _CHUNK, m))
+        out[sl] = _walk(field, ox[sl], oy[sl], oz[sl], vx[sl], vy[sl], vz[sl],
+                        t_max, bound[sl])
+    return out
+
+
+def _walk(field, ox, oy, oz, vx, vy, vz, t_max, bound):
+    """Trace one chunk of rays: t of the first entering hit or inf."""
+    coef, cmax, _ = field._cells
+    nx, ny = field.shape
+    nxc, nyc = nx - 1, ny - 1
+    nyp = nyc + 2 * _PAD  # row stride of the padded cell arrays
+    inv = 1.0 / field.dx
+    m = ox.shape[0]
+    result = np.full(m, np.inf)
+
+    # grid units in xy (cell (i, j) = [i, i+1] x [j, j+1]), world units in z
+    ogx = (ox - field.x0) * inv
+    ogy = (oy - field.y0) * inv
+    gdx = vx * inv
+    gdy = vy * inv
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # clip to the grid box [0, nxc] x [0, nyc] and to [0, t_max]
+        t0 = np.zeros(m)
+        t1 = np.full(m, t_max)
+        for og, gd, hi in ((ogx, gdx, nxc), (ogy, gdy, nyc)):
+            ig = 1.0 / gd
+            ta = -og * ig
+            tb = (hi - og) * ig
+            lo = np.fmin(ta, tb)
+            up = np.fmax(ta, tb)
+            still = np.flatnonzero(gd == 0.0)
+            if still.size:  # parallel to the axis: inside the slab or not
+                within = (og[still] >= 0.0) & (og[still] <= hi)
+                lo[still] = np.where(within, -np.inf, np.inf)
+                up[still] = np.where(within, np.inf, -np.inf)
+            np.maximum(t0, lo, out=t0)
+            np.minimum(t1, up, out=t1)
+        # clip to where the ray can be below the highest reachable sample
+        tz = (bound - oz) / vz
+        rising = vz > 0.0
+        if rising.all():
+            np.minimum(t1, tz, out=t1)
+        else:
+            t1 = np.where(rising, np.minimum(t1, tz), t1)
+            t0 = np.where(vz < 0.0, np.maximum(t0, tz), t0)
+            t1 = np.where((vz == 0.0) & (oz >= bound), -np.inf, t1)
+    live = np.flatnonzero(t0 <= t1)
+    if live.size == 0:
+        return result
+    if live.size < m:
+        ogx, ogy, oz, gdx, gdy, dz, t0, t1 = (
+            a[live] for a in (ogx, ogy, oz, gdx, gdy, vz, t0, t1))
+    else:
+        dz = vz
+    n = live.size
+
+    # Amanatides-Woo initialisation: start cell, first crossings, deltas.
+    # _BIG (finite, so that 0 * _BIG = 0) stands for "never" on an axis the
+    # ray does not move along.
+    movx, movy = gdx != 0.0, gdy != 0.0
+    with np.errstate(divide="ignore"):
+        invx = 1.0 / gdx
+        invy = 1.0 / gdy
+    ix = np.clip(np.floor(ogx + t0 * gdx), 0, nxc - 1)
+    iy = np.clip(np.floor(ogy + t0 * gdy), 0, nyc - 1)
+    with np.errstate(invalid="ignore"):
+        tmx = (ix + (gdx > 0) - ogx) * invx
+        tmy = (iy + (gdy > 0) - ogy) * invy
+    tdx = np.abs(invx)
+    tdy = np.abs(invy)
+    for mov, tm, td in ((movx, tmx, tdx), (movy, tmy, tdy)):
+        still = np.flatnonzero(~mov)
+        tm[still] = _BIG
+        td[still] = _BIG
+    # lowest z of the ray in a cell >= z(entry) + min(dz, 0) * (longest stay)
+    zoff = oz + np.minimum(dz, 0.0) * np.minimum(np.minimum(tdx, tdy), t1 - t0)
+    cell = (ix.astype(np.intp) + _PAD) * nyp + (iy.astype(np.intp) + _PAD)
+    dcx = np.sign(gdx).astype(np.intp) * nyp
+    dcy = np.sign(gdy).astype(np.intp)
+    R = np.stack([ogx, ogy, oz, gdx, gdy, dz])  # per-ray rows of the exact test
+
+    # The walk.  State rows are compacted together as rays finish.  A cell
+    # whose highest corner the ray does not get below cannot hold a hit; the
+    # others are collected and solved exactly every _FLUSH steps (a ray may
+    # walk a cell past its hit meanwhile: the minimum over its solved cells
+    # is still its first hit).  The step is arithmetic on the 0/1 mask:
+    # np.where and masked ufuncs mispredict on random masks, ~10x slower.
+    F = np.stack([t0, tmx, tmy, tdx, tdy, t1, zoff, dz])
+    I = np.stack([cell, dcx - dcy, dcy, np.arange(n, dtype=np.intp)])
+    best = np.full(n, np.inf)
+    eps = 1e-10
+    pend = []
+    it = 0
+    while True:
+        tc, tmx, tmy, tdx, tdy, tend, zoff, dz = F
+        cell, ddc, dcy, rid = I
+        z = tc * dz
+        z += zoff
+        ci = np.flatnonzero(z < np.take(cmax, cell))
+        if ci.size:  # (ray, cell, entry, exit)
+            pend.append((rid[ci], cell[ci], tc[ci], np.minimum(tmx[ci], tmy[ci])))
+        np.minimum(tmx, tmy, out=tc)  # exit of this cell = entry of the next
+        done = tc >= tend
+        it += 1
+        if pend and it % _FLUSH == 0 or done.all():
+            if pend:
+                r, c, ta, tb = (np.concatenate(x) for x in zip(*pend))
+                pend = []
+                hit, th = _solve_cells(R, r, c, ta, np.minimum(tb, t_max), coef, nyp, eps)
+                if hit.any():
+                    np.minimum.at(best, r[hit], th[hit])
+                    done |= np.isfinite(np.take(best, rid))
+        nd = int(np.count_nonzero(done))
+        if _STATS is not None:
+            _STATS["iters"] += 1
+            _STATS["steps"] += done.size
+            _STATS["cand"] += ci.size
+        if nd == done.size:
+            break
+        # step to the x neighbour where the x boundary comes first, else y
+        mx = tmx < tmy
+        mf = mx.astype(np.float64)
+        tmx += mf * tdx
+        tmy += tdy
+        mf *= tdy
+        tmy -= mf
+        cell += dcy
+        cell += mx * ddc
+        if nd:
+            if _COMPACT * nd >= done.size:
+                keep = np.flatnonzero(~done)
+                F = F[:, keep]
+                I = I[:, keep]
+            else:  # park them: no candidates, no moves, done for good
+                dd = np.flatnonzero(done)
+                zoff[dd] = np.inf
+                tend[dd] = -np.inf
+                ddc[dd] = 0
+                dcy[dd] = 0
+    result[live] = best
+    return result
+
+
+def _solve_cells(R, r, c, tin, tout, coef, nyp, eps):
+    """Exact first entering root of ray r in cell c on its interval [tin, tout].
+
+    c is the padded flat cell index.  On the interval, F(t) = z(t) - h(u(t),
+    v(t)) is quadratic; its only root with F' < 0 is taken in the
+    cancellation-free form.  Returns (hit mask, t).
+    """
+    ogx, ogy, oz, gdx, gdy, dz = np.take(R, r, axis=1)
+    cx = c // nyp
+    u0 = ogx + tin * gdx - (cx - _PAD)  # local coordinates of the entry point
+    v0 = ogy + tin * gdy - (c - cx * nyp - _PAD)
+    h00 = np.take(coef[0], c)
+    ce = np.take(coef[1], c)
+    cf = np.take(coef[2], c)
+    cg = np.take(coef[3], c)
+    fu = cf + cg * u0  # dh/dv at the entry
+    C = (oz + tin * dz) - (h00 + ce * u0 + fu * v0)
+    B = dz - (ce + cg * v0) * gdx - fu * gdy
+    A = -cg * gdx * gdy
+    disc = B * B - 4.0 * A * C
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    neg = np.signbit(B)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = -0.5 * (B + np.where(neg, -sq, sq))
+        s_in = np.where(neg, C / q, q / A)  # the root with F' = -sqrt(disc)
+        hit = (disc > 0.0) & (s_in >= -eps) & (s_in <= (tout - tin) + eps)
+    return hit, np.maximum(tin + s_in, 0.0)
+
+
+# --------------------------------------------------------------------------
+# the brute-force reference
+# --------------------------------------------------------------------------
+
+def first_hit_bruteforce(field: HeightField, origins, dirs, t_max: float) -> np.ndarray:
+    """`first_hit` by testing each ray against every cell it could touch (reference).
+
+    Independent of the traversal: for each ray, every cell of the grid that
+    meets the xy bounding box of its segment [0, t_max] is tested (a Python
+    loop over the rays); the ray's parameter interval over each cell square
+    comes from a slab test, the entering root of the cell's bilinear patch
+    from the plain quadratic formula in the global parameter, polished by
+    Newton steps; the smallest such root is the hit.  For tests and the
+    benchmark only.
+    """
+    o, d = _check_trace_args(origins, dirs, t_max)
+    h = field.heights
+    nx, ny = h.shape
+    dx = field.dx
+    t_max = float(t_max)
+    out = np.full(o.shape[0], np.inf)
+    tol = 1e-9 * dx
+
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for k in range(o.shape[0]):
+            (ox, oy, oz), (vx, vy, vz) = o[k], d[k]
+            xs = sorted(((ox - field.x0) / dx, (ox + t_max * vx - field.x0) / dx))
+            ys = sorted(((oy - field.y0) / dx, (oy + t_max * vy - field.y0) / dx))
+            i_lo, i_hi = max(int(np.floor(xs[0])) - 1, 0), min(int(np.floor(xs[1])) + 1, nx - 2)
+            j_lo, j_hi = max(int(np.floor(ys[0])) - 1, 0), min(int(np.floor(ys[1])) + 1, ny - 2)
+            if i_lo > i_hi or j_lo > j_hi:
+                continue
+            I, J = np.meshgrid(np.arange(i_lo, i_hi + 1), np.arange(j_lo, j_hi + 1),
+                               indexing="ij")
+            I, J = I.ravel(), J.ravel()
+            a00, a10, a01, a11 = h[I, J], h[I + 1, J], h[I, J + 1], h[I + 1, J + 1]
+            keep = np.isfinite(a00 + a10 + a01 + a11)
+            if not keep.any():
+                continue
+            I, J, a00, a10, a01, a11 = (q[keep] for q in (I, J, a00, a10, a01, a11))
+            xa = field.x0 + I * dx
+            ya = field.y0 + J * dx
+            # slab test of the ray against each cell square
+            lo = np.zeros(xa.shape)
+            up = np.full(xa.shape, t_max)
+            for oc, vc, c0 in ((ox, vx, xa), (oy, vy, ya)):
+                if vc == 0.0:
+                    up = np.where((oc >= c0) & (oc <= c0 + dx), up, -np.inf)
+                else:
+                    ta, tb = (c0 - oc) / vc, (c0 + dx - oc) / vc
+                    lo = np.maximum(lo, np.minimum(ta, tb))
+                    up = np.minimum(up, np.maximum(ta, tb))
+            # F(t) = oz + vz t - patch(u0 + du t, v0 + dv t) = A t^2 + B t + C
+            u0 = (ox - xa) / dx
+            v0 = (oy - ya) / dx
+            du, dv = vx / dx, vy / dx
+            g = a00 - a10 - a01 + a11
+            e = a10 - a00
+            f = a01 - a00
+            A = -g * du * dv
+            B = vz - (e + g * v0) * du - (f + g * u0) * dv
+            C = oz - (a00 + e * u0 + f * v0 + g * u0 * v0)
+            disc = B * B - 4 * A * C
+            sq = np.sqrt(np.maximum(disc, 0.0))
+            lin = np.abs(A) * max(t_max, dx) <= 1e-12 * (np.abs(B) + 1e-300)
+            best = np.inf
+            for r in (np.where(lin, -C / B, (-B - sq) / (2 * A)),
+                      np.where(lin, np.inf, (-B + sq) / (2 * A))):
+                for _ in range(2):  # Newton polish
+                    fr = A * r * r + B * r + C
+                    dfr = 2 * A * r + B
+                    r = r - np.where(np.isfinite(r) & (dfr != 0), fr / dfr, 0.0)
+                dfr = 2 * A * r + B
+                good = ((disc > 0) & (dfr < 0) & np.isfinite(r) & (lo <= up)
+                        & (r >= lo - tol) & (r <= up + tol))
+                if good.any():
+                    best = min(best, float(r[good].min()))
+            if np.isfinite(best):
+                out[k] = max(best, 0.0)
+    return out
