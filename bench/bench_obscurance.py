@@ -2,16 +2,20 @@
 
 Scene: a 33x33 module pattern (three finder patterns, the rest pseudo-random
 from a fixed seed), l_m = 1.2 mm, grooved to a depth D with walls sloped over
-0.1 l_m, on a gently curved base surface, sampled at dx = l_m/10 = 0.12 mm over
+0.1 l_m (one sample cell), on a gently curved base surface, sampled at dx = l_m/10 = 0.12 mm over
 the code plus a margin of d_max.  Points: the offset points of the paper's
 1:4:4:1 module grid whose four surrounding cells are black, with normals from
 the height field; subsampled/padded to 6000 points.
 
-Prints, per (depth, d_max): time per `obscurance` call (best of a few),
-points x rays per second, the mean active work, and the speed ratio against
-the brute-force reference on a subset of the same rays (and their agreement).
+Prints, per (depth, d_max): time per `obscurance` call (best of 3),
+points x rays per second, cells walked and cells solved per ray, and the speed
+ratio against the brute-force reference on a subset of the same rays (and
+their agreement to 1e-9).  The machine is shared: the load average is printed.
 
-    /work/venv/bin/python bench/bench_obscurance.py [--quick]
+    /work/venv/bin/python bench/bench_obscurance.py [--quick] [--paper]
+
+--paper adds d_max = 24 and 48 mm, the range in which the paper's Ob_lim =
+0.14 can be reached at all.
 """
 
 from __future__ import annotations
@@ -22,8 +26,9 @@ import time
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from qr3d_slice.embed.obscurance import (HeightField, first_hit, first_hit_bruteforce,
-                                         obscurance, ray_distances, rho)
+from qr3d_slice.embed import obscurance as ob
+from qr3d_slice.embed.obscurance import (HeightField, first_hit_bruteforce, obscurance,
+                                         ray_distances)
 
 L_M = 1.2
 N_MOD = 33
@@ -100,40 +105,44 @@ def best_of(fn, repeat):
 def main(argv):
     quick = "--quick" in argv
     n_rays = 64
-    cases = [(1.2, 3.6), (1.2, 6.0), (4.8, 6.0)] if not quick else [(1.2, 3.6)]
+    cases = [(1.2, 3.6), (1.2, 6.0), (4.8, 6.0)]
+    if "--paper" in argv:  # d_max at which Ob_lim = 0.14 is reachable (see the module doc)
+        cases += [(4.8, 24.0), (4.8, 48.0)]
+    if quick:
+        cases = cases[:1]
     print(f"obscurance benchmark: {N_MOD}x{N_MOD} code, l_m={L_M} mm, dx={L_M / 10:.2f} mm, "
-          f"n_rays={n_rays}")
+          f"n_rays={n_rays}; load average {open('/proc/loadavg').read().split()[0]}")
     for depth, d_max in cases:
-        field, P, Nn, n_pts = scene(depth, d_max)
-        # warm the per-field caches (cell table, reach bound) as the embedding would
+        field, P, Nn, _ = scene(depth, d_max)
+        # warm the per-field tables (built once per field, as in the embedding)
+        t = time.perf_counter()
         obscurance(P[:10], Nn[:10], field, n_rays=n_rays, d_max=d_max)
+        t_warm = time.perf_counter() - t
         secs, W = best_of(lambda: obscurance(P, Nn, field, n_rays=n_rays, d_max=d_max),
                           1 if quick else 3)
         rays = P.shape[0] * n_rays
-        # brute force on a subset of points
-        sub = np.random.default_rng(0).choice(P.shape[0], 12 if quick else 40, replace=False)
+        ob._STATS = dict(iters=0, steps=0, cand=0)
+        d_all = ray_distances(P, Nn, field, n_rays=n_rays, d_max=d_max)
+        st, ob._STATS = ob._STATS, None
+        # brute force on a subset of points, the same rays
+        sub = np.random.default_rng(0).choice(P.shape[0], 8 if quick else 30, replace=False)
         t = time.perf_counter()
         d_bf = ray_distances(P[sub], Nn[sub], field, n_rays=n_rays, d_max=d_max,
                              tracer=first_hit_bruteforce)
         t_bf = time.perf_counter() - t
-        t = time.perf_counter()
-        d_dda = ray_distances(P[sub], Nn[sub], field, n_rays=n_rays, d_max=d_max)
-        t_dda_sub = time.perf_counter() - t
-        fin = np.isfinite(d_bf) & np.isfinite(d_dda)
-        agree = ((np.isfinite(d_bf) == np.isfinite(d_dda)).all()
-                 and (not fin.any() or np.abs(d_bf[fin] - d_dda[fin]).max() < 1e-9))
-        per_ray_bf = t_bf / d_bf.size
-        per_ray = secs / rays
-        hit = np.isfinite(ray_distances(P[:500], Nn[:500], field, n_rays=n_rays,
-                                        d_max=d_max)).mean()
-        print(f"depth {depth:.1f} mm, d_max {d_max:.1f} mm, grid {field.shape}: "
+        d_sub = d_all[sub]
+        fin = np.isfinite(d_bf)
+        agree = bool((np.isfinite(d_sub) == fin).all()
+                     and (not fin.any() or np.abs(d_bf[fin] - d_sub[fin]).max() < 1e-9))
+        per_ray_bf, per_ray = t_bf / d_bf.size, secs / rays
+        print(f"depth {depth:.1f} mm, d_max {d_max:4.1f} mm, grid {field.shape[0]}x{field.shape[1]}: "
               f"{P.shape[0]} pts x {n_rays} rays in {secs * 1e3:.0f} ms "
-              f"= {rays / secs / 1e6:.2f} M rays/s; W mean {W.mean():.3f} "
-              f"(< 0.14: {(W < 0.14).mean():.0%}); hit fraction {hit:.2f}")
-        print(f"    brute force on {d_bf.size} rays: {t_bf:.2f} s "
-              f"= {1 / per_ray_bf / 1e3:.1f} k rays/s; DDA on the same subset "
-              f"{t_dda_sub * 1e3:.1f} ms; ratio per ray (full call) {per_ray_bf / per_ray:.0f}x; "
-              f"agree to 1e-9: {agree}")
+              f"= {rays / secs / 1e6:.2f} M rays/s (tables {t_warm * 1e3:.0f} ms); "
+              f"cells/ray {st['steps'] / rays:.1f}, solved/ray {st['cand'] / rays:.1f}, "
+              f"hits {np.isfinite(d_all).mean():.2f}; W mean {W.mean():.3f}, "
+              f"W < 0.14: {(W < 0.14).mean():.0%}")
+        print(f"    brute force: {d_bf.size} rays in {t_bf:.2f} s = {1 / per_ray_bf / 1e3:.1f} k rays/s;"
+              f" DDA is {per_ray_bf / per_ray:.0f}x faster per ray; equal to 1e-9: {agree}")
 
 
 if __name__ == "__main__":

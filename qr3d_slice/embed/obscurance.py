@@ -19,12 +19,22 @@ d_max is the radius of the neighbourhood that shades P: a wall closer than
 d_max along a ray darkens P, more the closer it is; anything farther away
 (or no hit at all) counts as open sky, rho = 1.  It models ambient light that
 reaches the groove floor after bouncing off distant geometry anyway, and it is
-what makes W a *local* property of the groove: it must be larger than the
-groove widths that are meant to shade (a module-wide groove is l_m wide, a
-finder core 3 l_m) and smaller than the scale of the part's own curvature, or
-the whole curved code would read as dark.  A few module widths (3-5 l_m, i.e.
-3.6-6 mm at l_m = 1.2 mm) is the useful range.  It is also what bounds the
-work: a ray is never traced past d_max.
+what makes W a *local* property: larger than the groove widths that are meant
+to shade, smaller than the scale of the part's own curvature.  It also bounds
+the work: no ray is traced past d_max.
+
+Its scale matters more than it looks.  rho(d) <= 0.14 only for d <= 0.03
+d_max, so a wall at distance d shades little unless d << d_max.  At the centre
+of a one-module (1.2 mm) square pit, by quadrature (tests' reference):
+
+    W at d_max =     3.6    6     12     24     48 mm
+    depth 1.2 mm     0.73  0.61  0.47  0.37  0.31
+    depth 4.8 mm     0.71  0.56  0.37  0.22  0.13
+
+With d_max of a few module widths W stays above ~0.55 however deep the
+groove, so the paper's Ob_lim = 0.14, reached after four offsets (4 l_m), is
+consistent only with d_max of the order of tens of mm (~40-50 mm, the code's
+size).  The caller must choose d_max and Ob_lim together.
 
 Geometry: a height field in the QR frame
 ----------------------------------------
@@ -63,24 +73,32 @@ interpolant itself versus the B-spline, O(curvature dx^2), which the caller
 controls with dx.  Bilinear patches of neighbouring cells agree on their
 shared edge, so the surface is continuous and no ray leaks between cells.
 
-Two exact prunings keep the walk short: a cell is solved only if the ray
-dips below the cell's highest corner within it (the bilinear patch never
-exceeds its corners), and a ray is cut where it rises above the highest
-sample within its reach (a rising ray above everything it can reach can no
-longer enter the material); rays start where a descending ray first drops to
-that height.  Everything is vectorised over all N x n_rays rays at once: each
+Exact prunings keep the walk short: a cell is solved only if the ray dips
+below the cell's highest corner within it (the bilinear patch never exceeds
+its corners; for a descending ray the lowest point in a cell is bounded by
+its entry height minus |dz| times the longest possible stay); and a ray is
+cut where it rises above the highest sample it can still reach (a rising ray
+above everything in reach can no longer enter the material), the reach being
+a window of maxima (a max-pyramid over radii 2^k - 1) centred on the middle
+of the ray's remaining xy segment, refined three times as the cut shortens
+the segment.  Everything is vectorised over all N x n_rays rays at once: each
 DDA step is one round of numpy operations over the still-active rays, which
-are compacted as they finish; there is no per-ray Python loop.
+are compacted as they finish; candidate cells are collected and solved in
+batches every couple of steps (a ray may walk one cell past its hit; the
+minimum over its solved cells is still its first hit).  There is no per-ray
+Python loop.
+
+Degenerate case: a ray running exactly along the edge between a full cell and
+an empty (NaN) one is given to the cell the grid coordinates round to.
 
 Default n_rays = 64
 -------------------
-With the same 64 Halton directions at every point, W of a groove floor is
-within about 0.01-0.02 (absolute) of the converged integral for the slot and
-pit geometries of the tests (the 1024-ray value is within ~1 % of the
-quadrature reference); the embedding compares W to Ob_lim = 0.14 to decide
-whether a point is dark enough, and 64 rays resolve that decision while
-keeping one evaluation of ~6000 points well under the time budget.  Increase
-it for pictures of the obscurance map, not for the grooving decision.
+The same 64 Halton directions are used at every point (reproducible, no RNG).
+Against the quadrature reference of the tests (slot floor, pit centre,
+d_max = 3.6 mm) the 64-ray estimate is within 0.005 of W (1024 rays: 0.002,
+4096: 0.0005); the embedding compares W with Ob_lim to decide whether to
+groove deeper, and 64 rays resolve that decision at a fraction of the cost of
+more.  Increase it for pictures of the obscurance map.
 
 `first_hit_bruteforce` and `obscurance_bruteforce` are the references for the
 tests and the benchmark: every ray against every cell, no traversal.
@@ -92,7 +110,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.ndimage import maximum_filter
 
 from .halton import cosine_hemisphere, orthonormal_frames
 
@@ -185,23 +202,37 @@ class HeightField:
         return np.ascontiguousarray(coef.reshape(-1, 4).T), cmax_pad.ravel(), cmax
 
     @cached_property
-    def _bound_cache(self) -> dict:
-        return {}
+    def _pyramid(self) -> list:
+        """Level 0 of `_max_levels`: the cell maxima, float32 rounded up."""
+        cmax = self._cells[2]
+        c32 = cmax.astype(np.float32)
+        low = c32.astype(np.float64) < cmax
+        c32[low] = np.nextafter(c32[low], np.float32(np.inf))
+        return [c32]
 
-    def _reach_max(self, r_cells: int) -> np.ndarray:
-        """Max cell height within r_cells (Chebyshev) of each cell: (nx-1, ny-1)."""
-        cache = self._bound_cache
-        if r_cells not in cache:
-            cmax = self._cells[2]
-            if 2 * r_cells + 1 >= max(cmax.shape):
-                out = np.full(cmax.shape, cmax.max())
-            else:
-                out = maximum_filter(cmax, size=2 * r_cells + 1, mode="constant",
-                                     cval=-np.inf)
-            if len(cache) > 8:
-                cache.clear()
-            cache[r_cells] = out
-        return cache[r_cells]
+    def _max_levels(self, k_max: int) -> np.ndarray:
+        """Maxima of the cell maxima over Chebyshev radii r_k = 2^k - 1, k <= k_max.
+
+        levels[k, i, j] >= the highest corner of every cell within r_k cells
+        of cell (i, j) (float32, rounded up: conservative).  Built lazily by
+        doubling: the radius-r_k maxima at offsets -(r_k+1), 0, r_k+1 along
+        each axis cover radius 2 r_k + 1.
+        """
+        levels = self._pyramid
+        while len(levels) <= k_max:
+            w = levels[-1]
+            s = 2 ** (len(levels) - 1)  # r_k + 1
+            for ax in (0, 1):
+                src = w
+                w = src.copy()
+                a = [slice(None)] * 2
+                b = [slice(None)] * 2
+                a[ax], b[ax] = slice(s, None), slice(None, -s)
+                if s < src.shape[ax]:
+                    np.maximum(w[tuple(a)], src[tuple(b)], out=w[tuple(a)])
+                    np.maximum(w[tuple(b)], src[tuple(a)], out=w[tuple(b)])
+            levels.append(w)
+        return levels
 
     def height(self, x, y) -> np.ndarray:
         """The bilinear surface at (x, y); NaN outside the grid or in empty cells."""
@@ -343,25 +374,13 @@ def _trace(field, ox, oy, oz, vx, vy, vz, t_max):
     cmax2 = field._cells[2]
     if m == 0 or not np.isfinite(cmax2).any():
         return out
-    # the reach bound: the highest cell within the xy reach of each origin
-    dx = field.dx
-    reach = t_max * float(np.sqrt((vx * vx + vy * vy).max()))
-    bound_map = field._reach_max(int(np.ceil(reach / dx)) + 1)
-    nxc, nyc = bound_map.shape
-    gx = np.floor((ox - field.x0) / dx)
-    gy = np.floor((oy - field.y0) / dx)
-    inside = (gx >= 0) & (gx < nxc) & (gy >= 0) & (gy < nyc)
-    bound = np.where(inside, bound_map[np.clip(gx, 0, nxc - 1).astype(np.intp),
-                                       np.clip(gy, 0, nyc - 1).astype(np.intp)],
-                     cmax2.max())
     for s in range(0, m, _CHUNK):
         sl = slice(s, min(s + _CHUNK, m))
-        out[sl] = _walk(field, ox[sl], oy[sl], oz[sl], vx[sl], vy[sl], vz[sl],
-                        t_max, bound[sl])
+        out[sl] = _walk(field, ox[sl], oy[sl], oz[sl], vx[sl], vy[sl], vz[sl], t_max)
     return out
 
 
-def _walk(field, ox, oy, oz, vx, vy, vz, t_max, bound):
+def _walk(field, ox, oy, oz, vx, vy, vz, t_max):
     """Trace one chunk of rays: t of the first entering hit or inf."""
     coef, cmax, _ = field._cells
     nx, ny = field.shape
@@ -393,15 +412,36 @@ def _walk(field, ox, oy, oz, vx, vy, vz, t_max, bound):
                 up[still] = np.where(within, np.inf, -np.inf)
             np.maximum(t0, lo, out=t0)
             np.minimum(t1, up, out=t1)
-        # clip to where the ray can be below the highest reachable sample
-        tz = (bound - oz) / vz
+        # clip to where the ray can be below the highest sample it can reach:
+        # a window about the middle of its xy segment [t0, t1] covers it; the
+        # cut shortens the segment, so the next window is smaller (3 rounds)
+        dead = ~(t0 <= t1)
         rising = vz > 0.0
-        if rising.all():
-            np.minimum(t1, tz, out=t1)
-        else:
-            t1 = np.where(rising, np.minimum(t1, tz), t1)
-            t0 = np.where(vz < 0.0, np.maximum(t0, tz), t0)
-            t1 = np.where((vz == 0.0) & (oz >= bound), -np.inf, t1)
+        all_rising = bool(rising.all())
+        top = int(np.ceil(np.log2(min(t_max * float(np.sqrt((gdx * gdx + gdy * gdy).max())),
+                                      float(max(nxc, nyc))) + 4.0)))
+        levels = field._max_levels(top)
+        for _ in range(3):
+            tb_ = np.where(dead, 0.0, t1)
+            ta_ = np.where(dead, 0.0, t0)
+            xa, xb = ogx + ta_ * gdx, ogx + tb_ * gdx
+            ya, yb = ogy + ta_ * gdy, ogy + tb_ * gdy
+            reach = np.maximum(np.abs(xb - xa), np.abs(yb - ya)) * 0.5 + 2.0
+            k = np.minimum(np.ceil(np.log2(reach + 1.0)), top).astype(np.intp)
+            cx = np.clip(np.floor((xa + xb) * 0.5), 0, nxc - 1).astype(np.intp)
+            cy = np.clip(np.floor((ya + yb) * 0.5), 0, nyc - 1).astype(np.intp)
+            bound = np.empty(m)
+            for kk in np.unique(k):
+                sel = np.flatnonzero(k == kk)
+                bound[sel] = levels[kk][cx[sel], cy[sel]]
+            tz = (bound - oz) / vz
+            if all_rising:
+                np.minimum(t1, tz, out=t1)
+            else:
+                t1 = np.where(rising, np.minimum(t1, tz), t1)
+                t0 = np.where(vz < 0.0, np.maximum(t0, tz), t0)
+                t1 = np.where((vz == 0.0) & (oz >= bound), -np.inf, t1)
+            dead |= ~(t0 <= t1)
     live = np.flatnonzero(t0 <= t1)
     if live.size == 0:
         return result
