@@ -85,8 +85,11 @@ the segment.  Everything is vectorised over all N x n_rays rays at once: each
 DDA step is one round of numpy operations over the still-active rays, which
 are compacted as they finish; candidate cells are collected and solved in
 batches every couple of steps (a ray may walk one cell past its hit; the
-minimum over its solved cells is still its first hit).  There is no per-ray
-Python loop.
+minimum over its solved cells is still its first hit).  Rays are walked in
+chunks that fit the cache; the last few walking rays of each chunk are walked
+again, from the start, together with those of the other chunks, so that the
+long tail of grazing rays does not cost one round of numpy calls per cell for
+a handful of rays.  There is no per-ray Python loop.
 
 Degenerate case: a ray running exactly along the edge between a full cell and
 an empty (NaN) one is given to the cell the grid coordinates round to.
@@ -127,6 +130,7 @@ _STATS = None     # a dict here collects walk statistics (benchmarks)
 _CHUNK = 1 << 14  # rays walked together: their state stays in L2
 _COMPACT = 3      # compact the active rays once 1/_COMPACT of them are done
 _FLUSH = 2        # solve the collected candidate cells every _FLUSH steps
+_TAIL = 256       # a chunk hands its last _TAIL walking rays to a joint pass
 _PAD = 2          # empty cells around the grid in the cell tables
 _BIG = 1e300      # "never" for a crossing parameter, finite so that 0 * _BIG = 0
 
@@ -374,14 +378,29 @@ def _trace(field, ox, oy, oz, vx, vy, vz, t_max):
     cmax2 = field._cells[2]
     if m == 0 or not np.isfinite(cmax2).any():
         return out
-    for s in range(0, m, _CHUNK):
-        sl = slice(s, min(s + _CHUNK, m))
-        out[sl] = _walk(field, ox[sl], oy[sl], oz[sl], vx[sl], vy[sl], vz[sl], t_max)
+    # Chunks stop walking once few rays are left (a long tail of numpy calls
+    # on a handful of rays); the stragglers of all chunks are walked again,
+    # from the start, together.
+    rest = np.arange(m)
+    while rest.size:
+        tail = _TAIL if rest.size > _CHUNK else 0
+        left = []
+        for s in range(0, rest.size, _CHUNK):
+            idx = rest[s:s + _CHUNK]
+            res, unfinished = _walk(field, ox[idx], oy[idx], oz[idx], vx[idx], vy[idx],
+                                    vz[idx], t_max, tail)
+            out[idx] = res
+            left.append(idx[unfinished])
+        rest = np.concatenate(left)
     return out
 
 
-def _walk(field, ox, oy, oz, vx, vy, vz, t_max):
-    """Trace one chunk of rays: t of the first entering hit or inf."""
+def _walk(field, ox, oy, oz, vx, vy, vz, t_max, tail=0):
+    """Trace one chunk of rays: (t of the first entering hit or inf, unfinished).
+
+    With tail > 0 the walk stops once at most tail rays are still walking;
+    their indices are returned as unfinished (their t is not final).
+    """
     coef, cmax, _ = field._cells
     nx, ny = field.shape
     nxc, nyc = nx - 1, ny - 1
@@ -442,9 +461,10 @@ def _walk(field, ox, oy, oz, vx, vy, vz, t_max):
                 t0 = np.where(vz < 0.0, np.maximum(t0, tz), t0)
                 t1 = np.where((vz == 0.0) & (oz >= bound), -np.inf, t1)
             dead |= ~(t0 <= t1)
+    none = np.zeros(0, dtype=np.intp)
     live = np.flatnonzero(t0 <= t1)
     if live.size == 0:
-        return result
+        return result, none
     if live.size < m:
         ogx, ogy, oz, gdx, gdy, dz, t0, t1 = (
             a[live] for a in (ogx, ogy, oz, gdx, gdy, vz, t0, t1))
@@ -515,6 +535,9 @@ def _walk(field, ox, oy, oz, vx, vy, vz, t_max):
             _STATS["cand"] += ci.size
         if nd == done.size:
             break
+        if tail and done.size - nd <= tail and not pend:
+            result[live] = best
+            return result, live[rid[~done & ~np.isfinite(np.take(best, rid))]]
         # step to the x neighbour where the x boundary comes first, else y
         mx = tmx < tmy
         mf = mx.astype(np.float64)
@@ -536,7 +559,7 @@ def _walk(field, ox, oy, oz, vx, vy, vz, t_max):
                 ddc[dd] = 0
                 dcy[dd] = 0
     result[live] = best
-    return result
+    return result, none
 
 
 def _solve_cells(R, r, c, tin, tout, coef, nyp, eps):

@@ -432,6 +432,22 @@ def test_dda_equals_bruteforce(seed):
     np.testing.assert_allclose(t_short[np.isfinite(cut)], cut[np.isfinite(cut)], atol=1e-12)
 
 
+def test_dda_chunks_and_stragglers(monkeypatch):
+    # small chunks whose last rays are walked again in a joint pass: same hits
+    import qr3d_slice.embed.obscurance as ob
+    f = random_field(12)
+    o, d = _random_rays(3000, 2)
+    ref = first_hit(f, o, d, 3.0)
+    monkeypatch.setattr(ob, "_CHUNK", 400)
+    monkeypatch.setattr(ob, "_TAIL", 60)
+    got = first_hit(f, o, d, 3.0)
+    assert (np.isfinite(got) == np.isfinite(ref)).all()
+    fin = np.isfinite(ref)
+    np.testing.assert_allclose(got[fin], ref[fin], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[fin], first_hit_bruteforce(f, o[fin], d[fin], 3.0),
+                               rtol=0, atol=1e-9)
+
+
 def test_dda_equals_bruteforce_with_holes_and_rays_from_outside():
     f = random_field(7)
     h = f.heights.copy()
