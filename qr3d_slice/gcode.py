@@ -203,7 +203,7 @@ class _Emitter:
         self.unretract()
         pts = road.points[1:] + (self.pl.dx, self.pl.dy)
         seg = np.linalg.norm(np.diff(road.points, axis=0), axis=1)
-        e = self.e + np.cumsum(seg) * (road.width * road.height * self.e_per_mm3)
+        e = self.e + np.cumsum(seg * road.segment_widths) * (road.height * self.e_per_mm3)
         f = self._f(road.speed)
         z = self.pos[2]
         lines = [f"G1 X{x:.3f} Y{y:.3f} E{ei:.5f}" for (x, y), ei in zip(pts, e)]

@@ -15,6 +15,7 @@ G-code writer places the whole stack on the bed by one translation
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass, field
 
@@ -57,10 +58,12 @@ class Feature(enum.Enum):
 
 @dataclass(frozen=True, eq=False)
 class Road:
-    """An extruded polyline of constant width and height.
+    """An extruded polyline of one height and feature.
 
     ``points`` is (N, 2), N >= 2, in print order; a closed loop repeats its
-    first point at the end.  ``speed`` is the print speed in mm/s.
+    first point at the end.  ``speed`` is the print speed in mm/s.  The road
+    is ``width`` wide, or -- gap fill, whose width follows the gap --
+    ``widths[k]`` wide along segment k (then ``width`` is the largest).
     """
 
     points: np.ndarray
@@ -69,6 +72,25 @@ class Road:
     feature: Feature
     speed: float
     closed: bool = False
+    widths: np.ndarray | None = None   # (N - 1,) per-segment widths, or None
+
+    @property
+    def segment_widths(self) -> np.ndarray:
+        """(N - 1,) width of each segment."""
+        if self.widths is not None:
+            return self.widths
+        return np.full(len(self.points) - 1, float(self.width))
+
+    @property
+    def volume(self) -> float:
+        """mm^3 of plastic the road lays down."""
+        seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        return float((seg * self.segment_widths).sum() * self.height)
+
+    def reversed(self) -> "Road":
+        """The same road printed from its other end."""
+        return dataclasses.replace(self, points=self.points[::-1].copy(),
+                                   widths=None if self.widths is None else self.widths[::-1].copy())
 
     @property
     def start(self) -> np.ndarray:
@@ -143,12 +165,13 @@ class PrintPlan:
 
 # ---------------------------------------------------------------- helpers
 
-def as_multipolygon(geom) -> MultiPolygon:
-    """Any areal shapely geometry (or None) as a MultiPolygon of its valid,
-    non-empty polygons; lines and points are dropped."""
+def as_multipolygon(geom, *, repair: bool = False) -> MultiPolygon:
+    """Any areal shapely geometry (or None) as a MultiPolygon of its
+    non-empty polygons; lines and points are dropped.  ``repair``: make an
+    invalid geometry valid first (for input; shapely's own results are)."""
     if geom is None or geom.is_empty:
         return MultiPolygon()
-    if not geom.is_valid:
+    if repair and not geom.is_valid:
         geom = shapely.make_valid(geom)
     if isinstance(geom, MultiPolygon):
         return geom

@@ -28,17 +28,17 @@ INSIDE_TOL = 1e-3       # mm: a travel along the region's edge is inside
 
 
 def order_paths(paths: Sequence[np.ndarray], closed: Sequence[bool], start,
-                ) -> tuple[list[int], list[np.ndarray], np.ndarray]:
+                ) -> tuple[list[int], list[np.ndarray], np.ndarray, list[bool]]:
     """Nearest-neighbour print order of ``paths`` from ``start`` (x, y).
 
-    Returns (order, oriented paths in that order, end position).  A closed
-    path (last point == first) is rotated to start at its entry vertex; an
-    open path is reversed when entered at its end.
+    Returns (order, oriented paths in that order, end position, reversed):
+    a closed path (last point == first) is rotated to start at its entry
+    vertex; an open path is reversed (flag True) when entered at its end.
     """
     n = len(paths)
     pos = np.asarray(start, dtype=float)[:2]
     if n == 0:
-        return [], [], pos
+        return [], [], pos, []
     xy, owner, vert = [], [], []
     for i, (p, c) in enumerate(zip(paths, closed)):
         if c:
@@ -57,7 +57,7 @@ def order_paths(paths: Sequence[np.ndarray], closed: Sequence[bool], start,
     live = np.arange(len(xy))           # entries in the current tree
     tree = cKDTree(xy)
     left_at_build, used_since = n, 0
-    order, out = [], []
+    order, out, flipped = [], [], []
     for _ in range(n):
         if used_since * 2 >= left_at_build:
             # half the paths the tree knows are done: rebuild it from the rest
@@ -89,14 +89,24 @@ def order_paths(paths: Sequence[np.ndarray], closed: Sequence[bool], start,
             p = p[::-1]
         order.append(i)
         out.append(p)
+        flipped.append(bool(v) and not closed[i])
         pos = p[-1]
-    return order, out, pos
+    return order, out, pos, flipped
 
 
 def order_roads(roads: Sequence[Road], start) -> tuple[list[Road], np.ndarray]:
     """``order_paths`` for ready-made roads: (roads in print order, end)."""
-    order, oriented, end = order_paths([r.points for r in roads], [r.closed for r in roads], start)
-    return [dataclasses.replace(roads[i], points=xy) for i, xy in zip(order, oriented)], end
+    order, oriented, end, flipped = order_paths([r.points for r in roads],
+                                                [r.closed for r in roads], start)
+    out = []
+    for i, xy, f in zip(order, oriented, flipped):
+        if f:
+            out.append(roads[i].reversed())
+        elif roads[i].closed and roads[i].widths is not None:  # pragma: no cover
+            raise ValueError("a closed road has one width")
+        else:
+            out.append(dataclasses.replace(roads[i], points=xy))
+    return out, end
 
 
 def order_islands(entries: Sequence[np.ndarray], start) -> list[int]:
@@ -105,7 +115,7 @@ def order_islands(entries: Sequence[np.ndarray], start) -> list[int]:
     if n <= 1:
         return list(range(n))
     paths = [np.vstack([e, e[:1]]) for e in entries]
-    order, out, _ = order_paths(paths, [True] * n, start)
+    order, _, _, _ = order_paths(paths, [True] * n, start)
     return order
 
 

@@ -37,8 +37,9 @@ MIN_LOOP = 0.5     # eroded parts thinner than this x w get no wall loop
 MIN_HATCH = 6.0    # infill parts narrower than this x w are filled by concentric loops
 MIN_GAP = 0.6      # gap fill roads: at least this x w wide ...
 MAX_GAP = 1.6      # ... at most this x w
-WIDTH_STEP = 0.02  # gap-fill widths are rounded to this (mm) to make whole roads
-SIMPLIFY = 0.005   # mm: centrelines are simplified by this much at most
+SPUR = 0.5         # x w: medial-axis branches shorter than this into corners are dropped
+WIDTH_STEP = 0.02  # mm: gap-fill widths are rounded to this
+SIMPLIFY = 0.005   # mm: gap-fill centrelines are simplified by this much at most
 MITRE = dict(join_style="mitre", mitre_limit=4.0)
 
 
@@ -47,7 +48,7 @@ class Perimeters:
     """The walls and gap fill of an island, and what is left for infill."""
 
     walls: tuple[tuple[np.ndarray, ...], ...]   # walls[depth] = closed loops (N, 2), last == first
-    gap_fill: tuple[tuple[np.ndarray, float], ...]  # (polyline (N, 2), width mm)
+    gap_fill: tuple[tuple[np.ndarray, np.ndarray], ...]  # (polyline (N, 2), widths (N - 1,) mm)
     infill_area: MultiPolygon                   # inside the innermost wall's inner edge
     narrow_loops: tuple[np.ndarray, ...] = ()   # concentric fill of parts too narrow to hatch
 
@@ -58,6 +59,13 @@ def opening(geom, r: float):
     if geom.is_empty or r <= 0:
         return geom
     return geom.buffer(-r, **MITRE).buffer(r, **MITRE)
+
+
+def disjoint_union(geoms) -> MultiPolygon:
+    """The polygons of geometries known not to overlap, as one MultiPolygon
+    (no union computed)."""
+    parts = [p for g in geoms for p in as_multipolygon(g).geoms]
+    return MultiPolygon(parts) if parts else MultiPolygon()
 
 
 def loops_of(geom) -> list[np.ndarray]:
@@ -91,7 +99,6 @@ def concentric_loops(area, w: float, count: int):
             gaps.append(last)
             last = MultiPolygon()
             break
-        centre = as_multipolygon(shapely.simplify(centre, SIMPLIFY, preserve_topology=True))
         gaps.append(last.difference(centre.buffer(w / 2, quad_segs=8)))
         walls.append(tuple(loops_of(centre)))
         last = as_multipolygon(centre.buffer(-w / 2, **MITRE))
@@ -115,9 +122,13 @@ def generate_perimeters(region, width: float, count: int) -> Perimeters:
         infill = as_multipolygon(opening(last, 0.5 * w))
         if not last.is_empty:
             gaps.append(last.difference(infill))
-    gap_area = as_multipolygon(opening(shapely.union_all(gaps), MIN_GAP * w / 2 * 0.999)) \
-        if gaps else MultiPolygon()
-    fill = tuple(gap_fill_roads(gap_area, MIN_GAP * w, MAX_GAP * w)) if not gap_area.is_empty else ()
+    # the gaps of successive loops are disjoint (a road lies between them):
+    # collect them without a union, drop the corner slivers, then open
+    min_w = MIN_GAP * w
+    pieces = disjoint_union(gaps)
+    pieces = MultiPolygon([g for g in pieces.geoms if g.area >= 0.25 * min_w * min_w])
+    gap_area = as_multipolygon(opening(pieces, min_w / 2 * 0.999))
+    fill = tuple(gap_fill_roads(gap_area, MIN_GAP * w, MAX_GAP * w, w)) if not gap_area.is_empty else ()
     return Perimeters(walls=tuple(walls), gap_fill=fill, infill_area=infill,
                       narrow_loops=tuple(narrow_loops))
 
@@ -139,8 +150,7 @@ class _BoundaryDistance:
         return np.asarray(d)
 
 
-def medial_axis(area, min_width: float, step: float,
-                distance: _BoundaryDistance | None = None) -> list[np.ndarray]:
+def medial_axis(area, min_width: float, step: float) -> list[np.ndarray]:
     """Approximate medial axis of ``area`` where it is at least
     ``min_width`` wide, as polylines.
 
@@ -155,7 +165,6 @@ def medial_axis(area, min_width: float, step: float,
     area = as_multipolygon(area)
     if area.is_empty:
         return []
-    distance = distance or _BoundaryDistance(area)
     pts = shapely.get_coordinates(shapely.segmentize(area.boundary, step))
     pts = np.unique(np.round(pts, 9), axis=0)
     if len(pts) < 4:
@@ -164,18 +173,23 @@ def medial_axis(area, min_width: float, step: float,
         vor = Voronoi(pts)
     except Exception:  # qhull refuses degenerate input (all points on a line)
         return []
-    ridges = np.asarray(vor.ridge_vertices, dtype=np.int64)
-    ridges = ridges[(ridges >= 0).all(axis=1)]
+    rv = np.asarray(vor.ridge_vertices, dtype=np.int64)
+    finite = (rv >= 0).all(axis=1)
+    ridges = rv[finite]
+    sites = np.asarray(vor.ridge_points, dtype=np.int64)[finite]
     if len(ridges) == 0:
         return []
     verts = vor.vertices
+    # a ridge's vertices are equidistant from its two sites, the nearest
+    # boundary samples: that is their distance to the boundary, to within
+    # step^2 / (8 r) (0.004 mm here) -- exact distances come later
+    half = np.linalg.norm(verts[ridges] - pts[sites[:, :1]], axis=2)      # (R, 2)
+    ridges = ridges[(half >= min_width / 2 * 0.999).all(axis=1)]
+    if len(ridges) == 0:
+        return []
     shapely.prepare(area)
     inside = shapely.contains_xy(area, verts[:, 0], verts[:, 1])
-    used = np.unique(ridges[inside[ridges].all(axis=1)])
-    deep = np.zeros(len(verts), dtype=bool)
-    if len(used):
-        deep[used] = distance(verts[used]) >= min_width / 2 * 0.999
-    ridges = ridges[deep[ridges].all(axis=1)]
+    ridges = ridges[inside[ridges].all(axis=1)]
     if len(ridges) == 0:
         return []
     edges = shapely.linestrings(verts[ridges])
@@ -183,35 +197,77 @@ def medial_axis(area, min_width: float, step: float,
     if len(edges) == 0:
         return []
     lines = shapely.get_parts(shapely.line_merge(shapely.multilinestrings(edges)))
-    return [np.asarray(ln.coords)[:, :2] for ln in lines if ln.length > 0]
+    lines = [np.asarray(ln.coords)[:, :2] for ln in lines if ln.length > 0]
+    return prune_spurs(lines, SPUR * min_width / MIN_GAP)
 
 
-def gap_fill_roads(area, min_width: float, max_width: float) -> list[tuple[np.ndarray, float]]:
-    """Centreline roads filling ``area``: (polyline, width) pieces whose
-    width is the local width of the area (rounded, clamped)."""
+def prune_spurs(lines: list[np.ndarray], max_length: float) -> list[np.ndarray]:
+    """Drop the short branches of a medial axis that run from a junction
+    into a corner (a strip's end has two, a square's centre four).
+
+    A branch shorter than ``max_length`` with a free end goes when another,
+    longer line continues from its junction; where every line at a junction
+    is such a branch (the X at a pillar's centre), the two longest stay.
+    The rest is merged again into long polylines.
+    """
+    if len(lines) < 2:
+        return lines
+    ends = np.array([[ln[0], ln[-1]] for ln in lines])                 # (L, 2, 2)
+    _, node = np.unique(np.round(ends.reshape(-1, 2), 7), axis=0, return_inverse=True)
+    node = node.reshape(-1, 2)
+    deg = np.bincount(node.ravel())
+    length = np.array([np.linalg.norm(np.diff(ln, axis=0), axis=1).sum() for ln in lines])
+    free = deg[node] == 1                                             # (L, 2)
+    junction = deg[node] >= 3
+    spur = (length < max_length) & ((free[:, 0] & junction[:, 1]) | (free[:, 1] & junction[:, 0]))
+    if not spur.any():
+        return lines
+    hub = np.where(free[:, 0], node[:, 1], node[:, 0])                # a spur's junction
+    drop = np.zeros(len(lines), dtype=bool)
+    for j in np.unique(hub[spur]):
+        at = np.flatnonzero(spur & (hub == j))
+        if deg[j] - len(at) >= 1:
+            drop[at] = True                                           # a real line goes on
+        else:
+            drop[at[np.argsort(length[at])][:-2]] = True              # keep the two longest
+    kept = [ln for ln, d in zip(lines, drop) if not d]
+    merged = shapely.get_parts(shapely.line_merge(shapely.multilinestrings(
+        [shapely.linestrings(ln) for ln in kept])))
+    return [np.asarray(g.coords)[:, :2] for g in merged if g.length > 0]
+
+
+def gap_fill_roads(area, min_width: float, max_width: float, road_width: float | None = None
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Centreline roads filling ``area``: (polyline (N, 2), widths (N - 1,))
+    with each segment as wide as the area is there (twice the smaller
+    distance of its ends to the edge, rounded to WIDTH_STEP, clamped).
+    Straight runs of one width are merged into single segments."""
     area = as_multipolygon(area)
     if area.is_empty:
         return []
     step = min_width / 3
-    distance = _BoundaryDistance(area)
-    lines = medial_axis(area, min_width, step, distance)
-    out: list[tuple[np.ndarray, float]] = []
+    road_width = min_width if road_width is None else road_width
+    lines = medial_axis(area, min_width, step)
     if not lines:
-        return out
+        return []
+    distance = _BoundaryDistance(area)
     geoms = shapely.segmentize(shapely.simplify([shapely.linestrings(x) for x in lines], SIMPLIFY), step)
     coords, index = shapely.get_coordinates(geoms, return_index=True)
     half = distance(coords)
+    out: list[tuple[np.ndarray, np.ndarray]] = []
     for k in range(len(geoms)):
         sel = index == k
         xy, hk = coords[sel], half[sel]
         if len(xy) < 2:
             continue
         seg_w = 2 * np.minimum(hk[:-1], hk[1:])
-        seg_w = np.round(np.clip(seg_w, min_width, max_width) / WIDTH_STEP) * WIDTH_STEP
-        # one road per run of equal width
-        cuts = np.flatnonzero(np.diff(seg_w)) + 1
-        starts = np.concatenate([[0], cuts])
-        stops = np.concatenate([cuts, [len(seg_w)]])
-        for a, b in zip(starts, stops):
-            out.append((xy[a:b + 1].copy(), float(seg_w[a])))
+        # bins of WIDTH_STEP centred on the road width: a gap exactly one road
+        # wide (the middle of a 1.2 mm QR wall) does not flicker between bins
+        seg_w = np.clip(seg_w, min_width, max_width)
+        seg_w = road_width + np.round((seg_w - road_width) / WIDTH_STEP) * WIDTH_STEP
+        # keep a vertex where the width or the direction changes
+        d = np.diff(xy, axis=0)
+        turn = np.abs(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]) > 1e-9
+        keep = np.concatenate([[True], turn | (np.diff(seg_w) != 0), [True]])
+        out.append((xy[keep].copy(), seg_w[keep[:-1]].copy()))
     return out

@@ -28,10 +28,11 @@ from . import paths
 from .infill import skin_lines, sparse_lines
 from .layer import (Feature, Layer, LayerToolpaths, PrintPlan, Road, as_multipolygon,
                     polygons)
-from .perimeters import MITRE, Perimeters, generate_perimeters
+from .perimeters import MITRE, Perimeters, disjoint_union, generate_perimeters
 from .raft import build_raft, build_skirt, raft_height
 from .skin import solid_areas
 
+REGION_TOLERANCE = 0.005  # mm the slicer's regions are simplified by (1/80 road)
 INFILL_OVERLAP = 0.15   # x road width: sparse infill reaches this far into the wall around it
 SKIN_OVERLAP = 0.3      # x road width: skin lines reach this far into the skin's outline
                         # (their round ends leave notches along the edge otherwise)
@@ -52,6 +53,22 @@ def feature_speed(feature: Feature, profile, first_layer: bool) -> float:
         Feature.SUPPORT: p.print_speed_mm_s,
         Feature.SKIRT: p.first_layer_speed_mm_s,
     }[feature]
+
+
+def prepare_region(region) -> MultiPolygon:
+    """The slicer's region, valid, simplified by ``REGION_TOLERANCE``.
+
+    The direct slicer follows the surfaces to 1 um; toolpaths need a
+    fraction of a road width, and every offset below costs per vertex."""
+    region = as_multipolygon(region, repair=True)
+    if region.is_empty:
+        return region
+    # Douglas-Peucker is fast; the topology-preserving variant is the
+    # fallback for the rare case where it makes a ring cross itself
+    simple = shapely.simplify(region, REGION_TOLERANCE, preserve_topology=False)
+    if not simple.is_valid or abs(simple.area - region.area) > 1e-3 * region.area:
+        simple = shapely.simplify(region, REGION_TOLERANCE, preserve_topology=True)
+    return as_multipolygon(simple, repair=True)
 
 
 def check_layers(layers: Sequence[Layer]) -> None:
@@ -77,13 +94,20 @@ def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
     out: list[Road] = []
 
     def add(feature: Feature, polylines, widths, closed: bool):
+        """Order and append roads; ``widths``: one per polyline, a float or
+        an array of per-segment widths (gap fill)."""
         nonlocal pos
         if not polylines:
             return
         speed = feature_speed(feature, profile, first_layer)
-        order, oriented, pos = paths.order_paths(polylines, [closed] * len(polylines), pos)
-        out.extend(Road(xy, widths[i], height, feature, speed, closed=closed)
-                   for i, xy in zip(order, oriented))
+        roads = []
+        for xy, wd in zip(polylines, widths):
+            if np.ndim(wd):
+                roads.append(Road(xy, float(np.max(wd)), height, feature, speed, closed, wd))
+            else:
+                roads.append(Road(xy, float(wd), height, feature, speed, closed))
+        ordered, pos = paths.order_roads(roads, pos)
+        out.extend(ordered)
 
     for depth, loops in enumerate(per.walls):
         feature = Feature.WALL_OUTER if depth == 0 else Feature.WALL_INNER
@@ -122,6 +146,7 @@ def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
 
 def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
                 sparse: MultiPolygon, profile, start, *, number: int | None = None,
+                region: MultiPolygon | None = None,
                 extra_first: Sequence[Road] = ()) -> tuple[LayerToolpaths, np.ndarray]:
     """One part layer's toolpaths (islands nearest-first) and its end position.
 
@@ -129,7 +154,7 @@ def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
     first-layer speed); defaults to ``layer.index``."""
     number = layer.index if number is None else number
     first = number == 0
-    region = as_multipolygon(layer.region)
+    region = prepare_region(layer.region) if region is None else region
     pos = np.asarray(start, dtype=float)
     roads: list[Road] = []
     if extra_first:  # the skirt
@@ -156,13 +181,12 @@ def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
     check_layers(layers)
     p = profile.process
     w = p.road_width_mm
-    regions = [as_multipolygon(layer.region) for layer in layers]
+    regions = [prepare_region(layer.region) for layer in layers]
     if all(r.is_empty for r in regions):
         raise QR3DError(None, "$", "nothing to print: every layer is empty")
 
     perims = [[generate_perimeters(isl, w, p.perimeters) for isl in polygons(r)] for r in regions]
-    infill_areas = [as_multipolygon(shapely.union_all([pp.infill_area for pp in per]))
-                    if per else MultiPolygon() for per in perims]
+    infill_areas = [disjoint_union([pp.infill_area for pp in per]) for per in perims]
     split = solid_areas(regions, infill_areas, top_layers=p.top_layers,
                         bottom_layers=p.bottom_layers, width=w)
 
@@ -182,7 +206,7 @@ def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
     for i, layer in enumerate(layers):
         solid, sparse = split[i]
         lt, pos = build_layer(layer, perims[i], solid, sparse, profile, pos, number=i,
-                              extra_first=skirt if i == 0 else ())
+                              region=regions[i], extra_first=skirt if i == 0 else ())
         out.append(lt)
     zmax = max(layer.z for layer in layers)
     return PrintPlan(layers=tuple(out), part_bounds=(x0, y0, z0, x1, y1, zmax),

@@ -84,7 +84,13 @@ def qr_part_layers(profile, *, n=5, base=1.4, depth=0.56):
 
 def road_area(roads: list[Road]):
     """The area the roads cover (each its own width; round caps and joins)."""
-    geoms = [shapely.linestrings(r.points).buffer(r.width / 2, quad_segs=8) for r in roads]
+    geoms = []
+    for r in roads:
+        if r.widths is None:
+            geoms.append(shapely.linestrings(r.points).buffer(r.width / 2, quad_segs=8))
+        else:
+            segs = shapely.linestrings(np.stack([r.points[:-1], r.points[1:]], axis=1))
+            geoms.extend(shapely.buffer(segs, r.widths / 2, quad_segs=8))
     return shapely.union_all(geoms) if geoms else MultiPolygon()
 
 

@@ -113,7 +113,8 @@ def test_filament_is_the_roads_volume(profile, qr):
     """Every road, gap fill of any width included, pushes w * h * L / A."""
     layers, _, _, res, g = qr
     plan = build_toolpaths(layers, profile)
-    volume = sum(r.width * r.height * r.length for lt in plan.layers for r in lt.roads)
+    volume = sum(r.volume for lt in plan.layers for r in lt.roads)
+    assert any(r.widths is not None for lt in plan.layers for r in lt.roads)
     expect = volume / filament_area(profile) * profile.material.flow
     assert g.filament_mm == pytest.approx(expect, rel=1e-4)
     assert res.stats.filament_mm == pytest.approx(expect, rel=1e-9)

@@ -14,15 +14,15 @@ def seg(x0, y0, x1, y1):
 
 def test_nearest_neighbour_order_and_reversal():
     paths = [seg(10, 0, 11, 0), seg(2, 0, 1, 0), seg(5, 0, 6, 0)]
-    order, out, end = order_paths(paths, [False] * 3, (0, 0))
-    assert order == [1, 2, 0]
+    order, out, end, flipped = order_paths(paths, [False] * 3, (0, 0))
+    assert order == [1, 2, 0] and flipped == [True, False, False]
     np.testing.assert_allclose(out[0], [[1, 0], [2, 0]])   # entered at its near end
     np.testing.assert_allclose(end, [11, 0])
 
 
 def test_loop_is_rotated_to_nearest_vertex():
     sq = np.array([[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]], dtype=float)
-    _, out, end = order_paths([sq], [True], (5, 5))
+    _, out, end, _ = order_paths([sq], [True], (5, 5))
     np.testing.assert_allclose(out[0][0], [4, 4])
     np.testing.assert_allclose(out[0][-1], [4, 4])
     assert len(out[0]) == 5
@@ -32,7 +32,7 @@ def test_order_is_a_permutation_for_many_paths():
     rng = np.random.default_rng(1)
     starts = rng.uniform(0, 50, (500, 2))
     paths = [np.stack([s, s + rng.uniform(-1, 1, 2)]) for s in starts]
-    order, out, _ = order_paths(paths, [False] * 500, (0, 0))
+    order, out, _, _ = order_paths(paths, [False] * 500, (0, 0))
     assert sorted(order) == list(range(500))
     hops = [np.hypot(*(b[0] - a[-1])) for a, b in zip(out, out[1:])]
     assert np.mean(hops) < 5.0                      # random order would be ~26 mm
@@ -51,6 +51,16 @@ def test_retract_only_over_open_space():
     travels = [m for m in moves if isinstance(m, Travel)]
     assert [t.retract for t in travels] == [False, False, True]
     assert [t.hop for t in travels] == [0.0, 0.0, 0.3]
+
+
+def test_reversed_road_keeps_its_widths_with_its_segments():
+    from qr3d_slice.slicer.paths import order_roads
+    r = Road(np.array([[10.0, 0], [11, 0], [13, 0]]), 0.5, 0.14, Feature.GAP_FILL, 20.0,
+             widths=np.array([0.3, 0.5]))
+    (out,), end = order_roads([r], (20, 0))
+    np.testing.assert_allclose(out.points[0], [13, 0])
+    np.testing.assert_allclose(out.widths, [0.5, 0.3])
+    assert out.volume == pytest.approx(r.volume)
 
 
 def test_short_travel_over_a_groove_is_not_retracted():

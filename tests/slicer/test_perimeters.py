@@ -14,7 +14,7 @@ W = 0.4
 
 def roads_of(per, w=W):
     out = [Road(loop, w, 0.14, Feature.WALL_OUTER, 20.0, True) for d in per.walls for loop in d]
-    out += [Road(xy, wd, 0.14, Feature.GAP_FILL, 20.0) for xy, wd in per.gap_fill]
+    out += [Road(xy, wd.max(), 0.14, Feature.GAP_FILL, 20.0, widths=wd) for xy, wd in per.gap_fill]
     return out
 
 
@@ -52,7 +52,8 @@ def test_thin_ridge_is_one_road_inside_it(width):
     assert area.difference(ridge).area < 0.01 * ridge.area     # within a small tolerance
     assert area.intersection(ridge).area > 0.9 * ridge.area
     for xy, wd in per.gap_fill:
-        assert 0.6 * W - 1e-9 <= wd <= width + 0.011
+        assert len(wd) == len(xy) - 1
+        assert (0.6 * W - 1e-9 <= wd).all() and (wd <= width + 0.006).all()
 
 
 def test_sliver_narrower_than_0_6_road_is_not_printed():
@@ -65,9 +66,12 @@ def test_1_2_mm_wall_is_three_roads():
     per = generate_perimeters(strip, W, 2)
     assert [len(d) for d in per.walls] == [1]        # the second wall cannot fit ...
     assert per.gap_fill                              # ... the middle road is gap fill
-    mid = [xy for xy, wd in per.gap_fill if abs(wd - W) < 1e-9]
-    assert sum(shapely.linestrings(xy).length for xy in mid) > 10.0
-    assert all(np.allclose(xy[:, 1], 0.6, atol=1e-6) for xy in mid)
+    segs = [(a, b) for xy, wd in per.gap_fill for a, b, s in zip(xy, xy[1:], wd)
+            if abs(s - W) < 1e-9]
+    assert sum(np.hypot(*(b - a)) for a, b in segs) > 10.0
+    assert all(abs(a[1] - 0.6) < 1e-6 and abs(b[1] - 0.6) < 1e-6 for a, b in segs)
+    # the straight middle road is one segment, not one per Voronoi edge
+    assert max(np.hypot(*(b - a)) for a, b in segs) > 10.0
     area = road_area(roads_of(per))
     assert area.intersection(strip).area > 0.98 * strip.area
     assert area.difference(strip).area < 1e-6
