@@ -241,7 +241,10 @@ class BSplineSurface:
         iu = su[:, None] - p + np.arange(p + 1)
         iv = sv[:, None] - q + np.arange(q + 1)
         local = self.homogeneous[iu[:, :, None], iv[:, None, :]]  # (N, p+1, q+1, 4)
-        skl = np.einsum("nka,nlb,nabd->nkld", bu, bv, local, optimize=True)
+        # Two batched matmuls (u, then v) beat one three-operand einsum here.
+        n = len(u)
+        tmp = np.matmul(bu, local.reshape(n, p + 1, 4 * (q + 1))).reshape(n, order + 1, q + 1, 4)
+        skl = np.matmul(bv[:, None], tmp)   # (N, order+1, order+1, 4)
         return _rational_derivatives(skl) if self.rational else skl[..., :3]
 
     def evaluate(self, u, v) -> np.ndarray:

@@ -169,18 +169,25 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
     t = (gamma - surf.evaluate(uv[:, 0], uv[:, 1])) @ k
     scale = surf.scale  # residuals in mm; tol is absolute (mm)
     outside = np.zeros(len(gamma), dtype=bool)
+    # Iterate only the points still moving: most converge in 2-3 steps.
+    live = np.arange(len(gamma))
     for _ in range(max_iter):
-        d = surf.derivatives(uv[:, 0], uv[:, 1], order=1)
-        res = d[:, 0, 0] - gamma + t[:, None] * k
+        d = surf.derivatives(uv[live, 0], uv[live, 1], order=1)
+        res = d[:, 0, 0] - gamma[live] + t[live, None] * k
         jac = np.stack([d[:, 1, 0], d[:, 0, 1], np.broadcast_to(k, res.shape)], axis=2)
         step = np.nan_to_num(_solve3(jac, -res))
-        new = uv + step[:, :2]
+        new = uv[live] + step[:, :2]
         # A point whose iterate keeps leaving the domain is outside the surface
         # seen along k; clamp and keep going, then judge by the residual.
-        outside = (new < lo - 1e-9 * (hi - lo)).any(axis=1) | (new > hi + 1e-9 * (hi - lo)).any(axis=1)
-        uv = np.clip(new, lo, hi)
-        t = t + step[:, 2]
-        if np.all((np.linalg.norm(res, axis=1) <= tol) | outside):
+        out = (new < lo - 1e-9 * (hi - lo)).any(axis=1) | (new > hi + 1e-9 * (hi - lo)).any(axis=1)
+        outside[live] = out
+        # A converged point keeps its iterate (its next step is below tol);
+        # one off the domain keeps iterating, clamped, in case it comes back.
+        keep = (np.linalg.norm(res, axis=1) > tol) | out
+        uv[live[keep]] = np.clip(new[keep], lo, hi)
+        t[live[keep]] += step[keep, 2]
+        live = live[keep]
+        if live.size == 0:
             break
     p = surf.evaluate(uv[:, 0], uv[:, 1])
     resid = np.linalg.norm(p - gamma + t[:, None] * k, axis=1)
