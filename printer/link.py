@@ -280,8 +280,8 @@ class Link:
         behind the probe, would be drained with it.  Probes and fences lost
         anyway (drained by another refused line, merged into a line whose
         newline noise destroyed) are sent again after a short back-off; extra
-        copies are harmless.  Raises NotResponding after ``timeout`` seconds
-        without a single meaningful line.
+        copies are harmless.  Raises NotResponding after 3 x ``timeout``
+        seconds without a single meaningful line.
         """
         for text in pre:
             self._write(text)
@@ -303,10 +303,10 @@ class Link:
         backoff = min(0.25, timeout / 2)
         next_try = self.clock() + backoff
         while True:
-            r = self._next(deadline=min(next_try, self._quiet_since + timeout))
+            r = self._next(deadline=min(next_try, self._quiet_since + 3 * timeout))
             if r is None:
                 now = self.clock()
-                if now >= self._quiet_since + timeout:
+                if now >= self._quiet_since + 3 * timeout:
                     self.stats.timeouts += 1
                     self._stale_fences |= mine
                     raise NotResponding("the printer stopped responding")

@@ -137,7 +137,9 @@ _ADV_N = re.compile(r"\bN(-?\d+)")
 _ADV_P = re.compile(r"\bP(\d+)")
 _ADV_B = re.compile(r"\bB(\d+)")
 _UNKNOWN = re.compile(r'Unknown command:\s*"?(.*?)"?\s*$')
-_FENCE = re.compile(FENCE_CODE + r" Q(\d+)")
+# Noise may hit the fence on its way out ("M8889 Q7"): its echo still proves the
+# ordering, so match loosely; a mangled token just reads as some other fence.
+_FENCE = re.compile(r"^[Mm]\s*8\d{3}\s*Q(\d+)$")
 _JUNK = re.compile(r"^[^\x20-\x7e]+")
 
 # Lower-case fragments of messages after which Marlin is dead or stopped.
@@ -185,7 +187,7 @@ def parse_temperatures(text: str) -> dict[str, tuple[float, float | None]]:
 
 def fence_token(command: str) -> int | None:
     """Token of a fence echo ('M8888 Q12' -> 12), else None."""
-    m = _FENCE.search(command)
+    m = _FENCE.match(command.strip())
     return int(m.group(1)) if m else None
 
 

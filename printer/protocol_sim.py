@@ -257,7 +257,12 @@ class Serial(SerialBase):
         out = bytearray()
         with self._cond:
             while True:
-                self._check()
+                try:
+                    self._check()
+                except SerialException:
+                    if out:
+                        break               # hand over what was read; raise next time
+                    raise
                 now = time.monotonic()
                 out += self._to_host.take(now, size - len(out))
                 if len(out) >= size or self._timeout == 0:

@@ -4,7 +4,7 @@ import types
 
 import serial
 
-import printer  # noqa: F401  (registers sim://)
+import printer.registration  # noqa: F401  (registers sim://)
 from printer.gcode import parse_job
 from printer.link import Link
 from printer.protocol_sim import REGISTRY

@@ -26,6 +26,8 @@ def test_probe_and_fence():
     assert probe_line(7) == "N7 M105*-1"       # -1 matches no uint8 checksum
     assert fence_line(12) == "M8888 Q12"
     assert fence_token('M8888 Q12') == 12
+    assert fence_token("M8889 Q7") == 7         # hit by noise on the way: still a fence
+    assert fence_token("888 Q6") is None        # a drained fence's tail is not
     assert fence_token("G1 X1") is None
 
 
