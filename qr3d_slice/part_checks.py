@@ -116,28 +116,38 @@ class Edge:
     def project(self, pts: np.ndarray, tree: cKDTree, tol: float) -> tuple[np.ndarray, np.ndarray]:
         """(distance, t) from each point to this curve: nearest sample, then
         Newton for the points that can be within tol (the others keep the
-        sample distance: it exceeds tol whatever the refinement)."""
-        d0, idx = tree.query(pts)
-        t = self.ts[idx].copy()
-        dist = d0.copy()
+        sample distance: it exceeds tol whatever the refinement).  Newton
+        runs from the two nearest samples and keeps the nearer result: on a
+        closed edge (a seam) the nearest sample of a point just before the
+        end may be the start, from where Newton cannot cross the seam."""
+        d0, idx2 = tree.query(pts, k=min(2, len(self.ts)))
+        idx2 = idx2.reshape(len(pts), -1)
+        d0 = d0.reshape(len(pts), -1)[:, 0]
+        dist, t = d0.copy(), self.ts[idx2[:, 0]].copy()
         # the curve is within half an arc between samples of its nearest sample
         spacing = 1.5 * float(np.linalg.norm(np.diff(self.samples, axis=0), axis=1).max(initial=0.0))
-        act = np.flatnonzero(d0 <= tol + spacing)
-        lo, hi = self.rng()
-        for _ in range(30):
-            if not len(act):
-                break
-            r, r1, r2 = self.derivs(t[act])
-            e = r - pts[act]
-            g = np.einsum("ij,ij->i", e, r1)
-            h = np.einsum("ij,ij->i", r1, r1) + np.einsum("ij,ij->i", e, r2)
-            h = np.where(h > 0, h, np.einsum("ij,ij->i", r1, r1) + 1e-300)
-            step = np.clip(g / h, -0.1 * (hi - lo), 0.1 * (hi - lo))
-            t[act] = np.clip(t[act] - step, lo, hi)
-            act = act[np.abs(step) > 1e-12 * (hi - lo)]
         near = d0 <= tol + spacing
-        if near.any():
-            dist[near] = np.linalg.norm(self.derivs(t[near])[0] - pts[near], axis=1)
+        if not near.any():
+            return dist, t
+        lo, hi = self.rng()
+        for n_start, start in enumerate(idx2.T):
+            tt = self.ts[start].copy()
+            act = np.flatnonzero(near)
+            for _ in range(30):
+                if not len(act):
+                    break
+                r, r1, r2 = self.derivs(tt[act])
+                e = r - pts[act]
+                g = np.einsum("ij,ij->i", e, r1)
+                h = np.einsum("ij,ij->i", r1, r1) + np.einsum("ij,ij->i", e, r2)
+                h = np.where(h > 0, h, np.einsum("ij,ij->i", r1, r1) + 1e-300)
+                step = np.clip(g / h, -0.1 * (hi - lo), 0.1 * (hi - lo))
+                tt[act] = np.clip(tt[act] - step, lo, hi)
+                act = act[np.abs(step) > 1e-12 * (hi - lo)]
+            d = np.full(len(pts), np.inf)
+            d[near] = np.linalg.norm(self.derivs(tt[near])[0] - pts[near], axis=1)
+            better = near & ((d < dist) | (n_start == 0))
+            dist[better], t[better] = d[better], tt[better]
         return dist, t
 
     def tangent(self, t: np.ndarray) -> np.ndarray:
@@ -556,7 +566,9 @@ def resolve_qr_at(part: Part) -> Part:
         if best is None or res.distance[0] < best[0]:
             best = (float(res.distance[0]), k, tuple(float(x) for x in res.uv[0]))
     dist, k, uv = best
-    if dist > MAX_AT_DISTANCE_MM:
+    # Once embedded, `at` names the centre on the surface before grooving:
+    # the groove under it may be deeper than the 1 mm allowed to a click.
+    if dist > MAX_AT_DISTANCE_MM and qr.embedded is None:
         raise QR3DError(file, "qr.at.point", f"is {dist:.3g} mm from surface {qr.surface!r};"
                         f" at most {MAX_AT_DISTANCE_MM:g} mm")
     return dataclasses.replace(part, qr=dataclasses.replace(qr, center_uv=uv, center_patch=k))

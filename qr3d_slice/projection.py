@@ -53,7 +53,8 @@ def sample_params(surf: BSplineSurface, per_span: int = 6) -> tuple[np.ndarray, 
     return one(surf.knots_u, p), one(surf.knots_v, q)
 
 
-def _start(surf: BSplineSurface, keys: np.ndarray, project=None, per_span: int = 6):
+def _start(surf: BSplineSurface, keys: np.ndarray, project=None, per_span: int = 6,
+           nth: int = 0):
     """Nearest sample of a knot-aligned grid, as a Newton start.
 
     Samples where r_u x r_v vanishes (poles) are left out: Newton cannot
@@ -69,7 +70,9 @@ def _start(surf: BSplineSurface, keys: np.ndarray, project=None, per_span: int =
         keep = np.arange(grid.shape[0])
     if project is not None:
         grid = project(grid)
-    _, idx = cKDTree(grid[keep]).query(keys)
+    _, idx = cKDTree(grid[keep]).query(keys, k=nth + 1)
+    if nth:
+        idx = idx[:, nth]
     iu, iv = np.divmod(keep[idx], len(vs))
     return np.column_stack([us[iu], vs[iv]])
 
@@ -146,10 +149,12 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
     """Solve r(u, v) = Gamma_i - t_i k for every Gamma_i (the paper's eq. 1).
 
     Newton on the 3x3 system [r_u  r_v  k] (du, dv, dt) = -(r - Gamma + t k),
-    started from the nearest sample of the surface seen along k.  Raises
-    ProjectionError naming the points whose line misses the surface (the
-    converged parameter would lie outside the domain) or do not converge;
-    with strict=False those points get NaN instead.
+    started from uv0 or the nearest sample of the surface seen along k.  A
+    point that fails is tried again from its next-nearest samples (a start
+    across a seam walks off the domain).  Raises ProjectionError naming the
+    points whose line misses the surface (the converged parameter would lie
+    outside the domain) or do not converge; with strict=False those points
+    get NaN instead.
     """
     gamma = np.atleast_2d(np.asarray(gamma, dtype=float))
     k = np.asarray(k, dtype=float)
@@ -160,10 +165,33 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(k, e1)
     plane = np.column_stack([e1, e2])
+    view = lambda x: x @ plane
     if uv0 is None:
-        uv = _start(surf, gamma @ plane, project=lambda x: x @ plane)
+        uv = _start(surf, gamma @ plane, project=view)
     else:
         uv = np.array(uv0, dtype=float).reshape(-1, 2).copy()
+    uv, t, failed = _newton_along(surf, gamma, k, uv, tol, max_iter)
+    for nth in range(1 if uv0 is not None else 2, 4):
+        if not failed.any():
+            break
+        idx = np.flatnonzero(failed)
+        uv_r, t_r, f_r = _newton_along(surf, gamma[idx], k, _start(
+            surf, gamma[idx] @ plane, project=view, nth=nth - 1), tol, max_iter)
+        ok = ~f_r
+        uv[idx[ok]], t[idx[ok]], failed[idx[ok]] = uv_r[ok], t_r[ok], False
+    p = surf.evaluate(uv[:, 0], uv[:, 1])
+    if failed.any() and not strict:
+        uv[failed], t[failed], p[failed] = np.nan, np.nan, np.nan
+    elif failed.any():
+        idx = np.flatnonzero(failed)
+        resid = np.linalg.norm(p[idx[0]] - gamma[idx[0]] + t[idx[0]] * k)
+        raise ProjectionError(
+            f"{idx.size} point(s) do not project onto the surface along k "
+            f"(first: #{idx[0]}, residual {resid:.3g} mm)", idx)
+    return AlongResult(uv, t, p)
+
+
+def _newton_along(surf, gamma, k, uv, tol, max_iter):
     (u0, u1), (v0, v1) = surf.domain
     lo, hi = np.array([u0, v0]), np.array([u1, v1])
     t = (gamma - surf.evaluate(uv[:, 0], uv[:, 1])) @ k
@@ -192,14 +220,7 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
     p = surf.evaluate(uv[:, 0], uv[:, 1])
     resid = np.linalg.norm(p - gamma + t[:, None] * k, axis=1)
     failed = (resid > max(1e3 * tol, 1e-9 * scale)) | outside
-    if failed.any() and not strict:
-        uv[failed], t[failed], p[failed] = np.nan, np.nan, np.nan
-    elif failed.any():
-        idx = np.flatnonzero(failed)
-        raise ProjectionError(
-            f"{idx.size} point(s) do not project onto the surface along k "
-            f"(first: #{idx[0]}, residual {resid[idx[0]]:.3g} mm)", idx)
-    return AlongResult(uv, t, p)
+    return uv, t, failed
 
 
 def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:

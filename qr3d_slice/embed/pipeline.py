@@ -87,7 +87,11 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     say(f"code {grid.n}x{grid.n}, module {lm:g} mm, {grid.size_mm:.1f} mm square")
     uv0 = code_centre(surf, part)
     frame = build_frame(surf, uv0, grid.size_mm, q.rotate_deg)
-    ck = code_knots(surf, frame, grid, uv0, name=q.surface)
+    if frame.pole:
+        from .disc import disc_refine
+        ck, rs = disc_refine(surf, frame, grid, uv0, name=q.surface)
+    else:
+        ck = code_knots(surf, frame, grid, uv0, name=q.surface)
     warnings = []
     if ck.normal_turn_deg > MAX_VIEW_ANGLE_DEG:
         warnings.append(f"the surface's normal turns up to {ck.normal_turn_deg:.1f} degrees from "
@@ -96,8 +100,10 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     if ck.quiet_mm < QUIET_ZONE_MODULES * lm:
         warnings.append(f"only {ck.quiet_mm / lm:.1f} modules of surface surround the code "
                         f"(a quiet zone of {QUIET_ZONE_MODULES} is recommended)")
-    say(f"knots: {len(ck.u)} x {len(ck.v)} code lines, transient zone {N_TZ_DOC}")
-    rs = refine(surf, frame, ck)
+    say(f"knots: {len(ck.u)} x {len(ck.v)} code lines, transient zone {N_TZ_DOC}"
+        + (" (re-netted around the pole)" if frame.pole else ""))
+    if not frame.pole:
+        rs = refine(surf, frame, ck)
     thickness = slab_thickness(part.solid.base_z) if isinstance(part.solid, Slab) else None
     if thickness is None:
         from .thickness import closed_thickness

@@ -52,7 +52,6 @@ def _first_hits(mesh, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
     order = np.lexsort((dist, ray))
     ray, loc = ray[order], loc[order]
     first = np.r_[True, ray[1:] != ray[:-1]]
-    out = np.full(origins.shape, np.inf) * direction  # far away along the ray
-    out[:] = origins + 1e9 * direction
+    out = origins + 1e9 * direction   # no hit: a wall far away along the ray
     out[ray[first]] = loc[first]
     return out
