@@ -41,7 +41,7 @@ def move_times(positions: np.ndarray, feeds: np.ndarray, *, acceleration: float,
     with np.errstate(divide="ignore", invalid="ignore"):
         # speed along the move at which each axis hits its maximum
         axis_cap = np.where(np.abs(d) > 1e-12, vmax * length[:, None] / np.abs(d), np.inf)
-    v = np.minimum(np.maximum(feeds, 1e-6), axis_cap.min(axis=1))
+    v = np.maximum(np.minimum(feeds, axis_cap.min(axis=1)), 1e-6)
     a = float(acceleration)
 
     # junction caps c[k] between move k-1 and move k (c[0] = c[N] = 0)

@@ -55,10 +55,17 @@ class Perimeters:
 
 def opening(geom, r: float):
     """Morphological opening by r with mitre joins: removes parts thinner
-    than 2r, keeps rectilinear shapes exactly."""
+    than 2r, keeps rectilinear shapes exactly.  The mitred dilation would
+    grow a spike past an acute corner, so the result is clipped to ``geom``
+    (an opening never adds anything)."""
     if geom.is_empty or r <= 0:
         return geom
-    return geom.buffer(-r, **MITRE).buffer(r, **MITRE)
+    shrunk = geom.buffer(-r, **MITRE)
+    if shrunk.is_empty:
+        return shrunk
+    # the intersection leaves near-duplicate vertices (1e-16 apart) that
+    # make GEOS's next mitre offset divide by zero: drop them
+    return shapely.remove_repeated_points(shrunk.buffer(r, **MITRE).intersection(geom), 1e-9)
 
 
 def disjoint_union(geoms) -> MultiPolygon:

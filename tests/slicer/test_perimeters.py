@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import Point, box
+from shapely.geometry import Point, Polygon, box
 
 from qr3d_slice.slicer.layer import Feature, Road
 from qr3d_slice.slicer.perimeters import generate_perimeters, medial_axis
@@ -95,6 +95,32 @@ def test_holed_plate_grooves_open_and_walls_covered():
     # every white module (the 1.2 mm walls between grooves, the border) is printed
     cover = np.array([cell_coverage(area, c) for c in white])
     assert cover.min() >= 0.9, f"worst white cell {cover.min():.3f}"
+
+
+def test_opening_never_adds_area():
+    """A mitred dilation grows spikes past acute corners that the erosion
+    made; the opening is clipped to the shape (random polygons: about a
+    quarter of them grow a spike without the clip)."""
+    from qr3d_slice.slicer.perimeters import opening
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        n = rng.integers(5, 12)
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        r = rng.uniform(1, 6, n)
+        g = Polygon(np.stack([r * np.cos(t), r * np.sin(t)], axis=1)).buffer(0)
+        assert opening(g, 0.8).difference(g).area < 1e-9
+
+
+@pytest.mark.parametrize("points", [5, 7])
+def test_star_roads_stay_inside(points):
+    """Acute corners: walls, gap fill and the infill area stay in the region."""
+    t = np.linspace(0, 2 * np.pi, 2 * points, endpoint=False)
+    r = np.where(np.arange(2 * points) % 2 == 0, 8.0, 2.5)
+    star = Polygon(np.stack([r * np.cos(t), r * np.sin(t)], axis=1))
+    per = generate_perimeters(star, W, 2)
+    area = road_area(roads_of(per))
+    assert area.difference(star.buffer(0.01)).area < 1e-6
+    assert per.infill_area.difference(star).area < 1e-12
 
 
 def test_medial_axis_of_a_rectangle_is_its_centreline():
