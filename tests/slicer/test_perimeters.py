@@ -111,6 +111,18 @@ def test_opening_never_adds_area():
         assert opening(g, 0.8).difference(g).area < 1e-9
 
 
+def test_random_polygons_infill_area_and_roads_inside():
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        n = rng.integers(5, 12)
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        r = rng.uniform(2, 8, n)
+        g = Polygon(np.stack([r * np.cos(t), r * np.sin(t)], axis=1)).buffer(0)
+        per = generate_perimeters(g, W, 1)
+        assert per.infill_area.difference(g).area < 1e-9
+        assert road_area(roads_of(per)).difference(g.buffer(0.01)).area < 1e-6
+
+
 @pytest.mark.parametrize("points", [5, 7])
 def test_star_roads_stay_inside(points):
     """Acute corners: walls, gap fill and the infill area stay in the region."""

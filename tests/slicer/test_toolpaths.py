@@ -101,6 +101,28 @@ def test_random_qr_pattern_survives(profile, seed):
     assert cover.min() >= 0.9, cover.min()
 
 
+def test_irregular_stack_roads_stay_inside(profile):
+    """Blobs that change from layer to layer (skin everywhere, acute corners,
+    narrow parts): no road leaves its layer."""
+    from shapely.geometry import Polygon
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 2 * np.pi, 9, endpoint=False)
+    base = rng.uniform(4, 10, 9)
+    holes = shapely.union_all([box(x, y, x + 1.2, y + 1.2)
+                               for x, y in rng.uniform(-5, 4, (12, 2))])
+
+    def region_at(z):
+        r = base * (1 + 0.08 * np.sin(3 * z + np.arange(9)))
+        blob = Polygon(np.stack([r * np.cos(t), r * np.sin(t)], axis=1))
+        return blob.difference(holes) if z > 1.0 else blob
+
+    layers = stack(profile, 1.5, region_at)
+    plan = build_toolpaths(layers, profile)
+    for layer, lt in zip(layers, plan.part_layers):
+        area = road_area(lt.roads)
+        assert area.difference(layer.region.buffer(0.01)).area < 1e-4, lt.number
+
+
 def test_groove_floors_are_solid_skin(profile, qr_plan):
     layers, holes, _, plan = qr_plan
     first_grooved = next(i for i, l in enumerate(layers)
