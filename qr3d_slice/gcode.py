@@ -81,9 +81,9 @@ def place(plan: PrintPlan, profile) -> Placement:
     """Centre the part's XY bounds on the bed; its bottom on the raft (or bed)."""
     x0, y0, z0, x1, y1, _ = plan.part_bounds
     pr = profile.printer
-    return Placement(dx=pr.bed_x_mm / 2 - (x0 + x1) / 2,
-                     dy=pr.bed_y_mm / 2 - (y0 + y1) / 2,
-                     dz=plan.raft_height - z0)
+    return Placement(dx=float(pr.bed_x_mm / 2 - (x0 + x1) / 2),
+                     dy=float(pr.bed_y_mm / 2 - (y0 + y1) / 2),
+                     dz=float(plan.raft_height - z0))
 
 
 def _plan_points(plan: PrintPlan) -> tuple[np.ndarray, np.ndarray]:
@@ -201,9 +201,11 @@ class _Emitter:
 
     def road(self, road: Road):
         self.unretract()
-        pts = road.points[1:] + (self.pl.dx, self.pl.dy)
         seg = np.linalg.norm(np.diff(road.points, axis=0), axis=1)
         e = self.e + np.cumsum(seg * road.segment_widths) * (road.height * self.e_per_mm3)
+        moved = seg > 1e-9                      # no G1 for a repeated point
+        pts = road.points[1:][moved] + (self.pl.dx, self.pl.dy)
+        e = e[moved]
         f = self._f(road.speed)
         z = self.pos[2]
         lines = [f"G1 X{x:.3f} Y{y:.3f} E{ei:.5f}" for (x, y), ei in zip(pts, e)]
