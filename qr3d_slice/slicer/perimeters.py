@@ -13,14 +13,16 @@ can reach -- a thin ridge, the middle road of a 1.2 mm wall between two
 grooves, the crossing of such walls -- is *gap fill*: its medial axis
 (from the Voronoi diagram of its densified boundary) printed as one road
 whose width follows the gap's local width, between ``MIN_GAP`` and
-``MAX_GAP`` road widths.  A road never leaves the region: its half-width is
-at most the distance from its centreline to the gap's edge.
+``MAX_GAP`` road widths (per segment).  A road never leaves the region:
+its half-width is at most the distance from its centreline to the gap's
+edge.  The short branches the medial axis sends into a gap's corners are
+pruned (``SPUR``).
 
 The area inside the innermost wall's inner edge is handed on for infill,
-except its parts narrower than ``MIN_HATCH`` road widths (the 0.8 mm left
-inside the walls of a 2.4 mm white area of a QR code): hatching those
-leaves triangles unfilled at every line end, so they get concentric loops
-(and gap fill) to their middle instead.
+except its parts narrower than ``MIN_HATCH`` road widths (the 0.8 and
+2.0 mm left inside the walls of 2.4 and 3.6 mm white areas of a QR code):
+hatching those leaves triangles unfilled at every line end, so they get
+concentric loops (and gap fill) to their middle instead.
 """
 
 from __future__ import annotations
