@@ -47,6 +47,11 @@ from ..tessellate import adaptive_params
 
 CONTOUR, WALL = 0, 1
 Z_TOL = 1e-12           # |z - h| of a converged crossing, mm
+# A peak, pit or saddle becomes a grid line when the grid would get it wrong
+# by more than CRIT_DELTA x chord_tol in height: the caps (holes) the grid
+# may miss are lower (shallower) than that -- the section of a surface
+# within that distance of the true one.
+CRIT_DELTA = 0.5
 
 
 # ---------------------------------------------------------------- the grid
@@ -151,8 +156,21 @@ def make_grid(surf: BSplineSurface, index: int, outer=(False,) * 4, *, grid_tol:
     us, vs = _merge_params(us, eu), _merge_params(vs, ev)
     # critical points of z (peaks, pits, saddles; and extrema along the sides)
     # become grid lines, so that no small cap of a plane falls between nodes
-    cu, cv = critical_params(surf, us, vs)
+    cu, cv = critical_params(surf, us, vs, delta=CRIT_DELTA * chord_tol)
     us, vs = _merge_params(us, [cu]), _merge_params(vs, [cv])
+    return grid_on(surf, index, outer, us, vs)
+
+
+def with_lines(g: SliceGrid, us=(), vs=()) -> SliceGrid:
+    """The grid with more grid lines (a finer grid where it was too coarse)."""
+    u = _merge_params(g.us, [np.asarray(us, dtype=float)])
+    v = _merge_params(g.vs, [np.asarray(vs, dtype=float)])
+    return grid_on(g.surf, g.index, g.outer, u, v)
+
+
+def grid_on(surf: BSplineSurface, index: int, outer, us: np.ndarray, vs: np.ndarray) -> SliceGrid:
+    """The plane-independent data of the grid us x vs."""
+    p, q = surf.degree
     pw = surf.homogeneous
     bu = basis_matrix(surf.knots_u, p, us, 1)        # (2, Mu, ncu)
     bv = basis_matrix(surf.knots_v, q, vs, 1)        # (2, Mv, ncv)
@@ -171,15 +189,20 @@ def make_grid(surf: BSplineSurface, index: int, outer=(False,) * 4, *, grid_tol:
 
 
 def critical_params(surf: BSplineSurface, us: np.ndarray, vs: np.ndarray,
-                    max_iter: int = 30) -> tuple[np.ndarray, np.ndarray]:
-    """Parameters (u's, v's) of the isolated critical points of z(u, v).
+                    delta: float = 1e-5, max_iter: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """Parameters (u's, v's) of the critical points of z(u, v) that the grid
+    would misrepresent by more than delta (mm).
 
     Inside: cells where both z_u and z_v change sign among the corners (and
     z is not flat) seed Newton on grad z = 0; a converged point with a
-    non-singular Hessian counts.  Along the four sides: z' changing sign
-    between neighbouring nodes is bracketed and bisected (with Newton).
-    Flat regions (plateaus, groove floors) have no isolated critical points
-    and need none: their grid nodes carry them."""
+    non-singular Hessian counts if it is a peak (pit) higher (lower) than
+    every corner of its cell by more than delta -- else the caps the grid
+    misses are less than delta high -- or a saddle whose height differs
+    from the cell centre's (which resolves the cell's saddle case) by more
+    than delta.  Along the four sides: z' changing sign between neighbouring
+    nodes is bracketed and bisected; the extremum counts if it passes both
+    nodes by more than delta.  Flat regions (plateaus, groove floors) have
+    no isolated critical points and need none: their grid nodes carry them."""
     d = surf.grid_derivatives(us, vs, 1)
     z, zu, zv = d[..., 0, 0, 2], d[..., 1, 0, 2], d[..., 0, 1, 2]
     (u0, u1), (v0, v1) = surf.domain
@@ -216,8 +239,18 @@ def critical_params(surf: BSplineSurface, us: np.ndarray, vs: np.ndarray,
         scale = np.abs(a) + np.abs(b) + np.abs(c)
         good = ok & (np.abs(a * c - b * b) > 1e-8 * scale * scale) & (g <= 1e-9 * (scale + 1e-300) * np.max(hi - lo))
         good &= np.all((uv > lo) & (uv < hi), axis=1)
-        out_u.append(uv[good, 0])
-        out_v.append(uv[good, 1])
+        uv, a, b, c, zs_ = uv[good], a[good], b[good], c[good], dd[good, 0, 0, 2]
+        i = np.clip(np.searchsorted(us, uv[:, 0], side="right") - 1, 0, len(us) - 2)
+        j = np.clip(np.searchsorted(vs, uv[:, 1], side="right") - 1, 0, len(vs) - 2)
+        corners = np.stack([z[i, j], z[i + 1, j], z[i + 1, j + 1], z[i, j + 1]])
+        det = a * c - b * b
+        peak = (det > 0) & (a < 0) & (zs_ - corners.max(axis=0) > delta)
+        pit = (det > 0) & (a > 0) & (corners.min(axis=0) - zs_ > delta)
+        centre = surf.evaluate(0.5 * (us[i] + us[i + 1]), 0.5 * (vs[j] + vs[j + 1]))[:, 2]
+        saddle = (det < 0) & (np.abs(centre - zs_) > delta)
+        keep = peak | pit | saddle
+        out_u.append(uv[keep, 0])
+        out_v.append(uv[keep, 1])
     # extrema of z along the sides
     for side, t, dz in ((0, us, zu[:, 0]), (2, us, zu[:, -1]), (1, vs, zv[-1, :]), (3, vs, zv[0, :])):
         k = np.flatnonzero((dz[:-1] < 0) & (dz[1:] > 0) | (dz[:-1] > 0) & (dz[1:] < 0))
@@ -234,7 +267,13 @@ def critical_params(surf: BSplineSurface, us: np.ndarray, vs: np.ndarray,
             a, b = np.where(same, m, a), np.where(same, b, m)
             if np.all(b - a <= 1e-14 * (t[-1] - t[0])):
                 break
-        (out_u if side in (0, 2) else out_v).append(0.5 * (a + b))
+        m = 0.5 * (a + b)
+        uu, vv = side_uv(surf, side, m)
+        zm = surf.evaluate(uu, vv)[:, 2]
+        zn = z[:, 0] if side == 0 else z[:, -1] if side == 2 else z[-1, :] if side == 1 else z[0, :]
+        za, zb = zn[k], zn[k + 1]
+        far = (zm - np.maximum(za, zb) > delta) | (np.minimum(za, zb) - zm > delta)
+        (out_u if side in (0, 2) else out_v).append(m[far])
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
     return cat(out_u), cat(out_v)
 
@@ -333,6 +372,7 @@ class PatchGraph:
     kind: np.ndarray        # (N,) CONTOUR / WALL
     succ: np.ndarray        # (N,)
     chord: np.ndarray       # (N,) kind of the chord to succ
+    box: np.ndarray         # (N, 4) u0, u1, v0, v1 of the cell the chord to succ crosses
 
 
 def _tangent(ru: np.ndarray, rv: np.ndarray) -> np.ndarray:
@@ -410,6 +450,7 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
 
     succ = -np.ones(n_c, dtype=np.int64)
     chord = np.zeros(n_c, dtype=np.int8)
+    box = np.zeros((n_c, 4))
 
     def cross_id(edge, k):
         return off[edge] + k - k0[edge]
@@ -440,6 +481,8 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
             a = cross_id(edges[r_, se[has, 0]], cplane[has])
             b = cross_id(edges[r_, se[has, 1]], cplane[has])
             succ[a] = b
+            i_, j_ = ci[r_], cj[r_]
+            box[a] = np.column_stack([g.us[i_], g.us[i_ + 1], g.vs[j_], g.vs[j_ + 1]])
 
     # -- walls along outer sides
     nodes_extra = _walls(g, zs, succ, chord, cross_id, n_ue, nv)
@@ -453,7 +496,8 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
         kind = np.concatenate([kind, np.full(len(w_plane), WALL, dtype=np.int8)])
         succ = np.concatenate([succ, w_succ])
         chord = np.concatenate([chord, w_chord])
-    return PatchGraph(g, plane, uv, xyz, tan, kind, succ, chord)
+        box = np.concatenate([box, np.zeros((len(w_plane), 4))])
+    return PatchGraph(g, plane, uv, xyz, tan, kind, succ, chord, box)
 
 
 def _walls(g: SliceGrid, zs, succ, chord, cross_id, n_ue, nv):
@@ -508,15 +552,51 @@ def _walls(g: SliceGrid, zs, succ, chord, cross_id, n_ue, nv):
 
 # ---------------------------------------------------------------- refinement
 
+def _line_root(surf: BSplineSurface, uv0, dirn, h, ta, tb, lo, hi, max_iter: int = 60):
+    """Root of f(t) = z(uv0 + t dirn) - h between ta and tb, where f changes
+    sign: Newton safeguarded by bisection.  Points are kept in [lo, hi]
+    (per point).  Returns the parameters uv."""
+    fa = surf.evaluate(*(np.clip(uv0 + ta[:, None] * dirn, lo, hi).T))[:, 2] - h
+    tpos = np.where(fa > 0, ta, tb)         # f > 0 there
+    tneg = np.where(fa > 0, tb, ta)
+    t = 0.5 * (ta + tb)
+    act = np.arange(len(t))
+    for _ in range(max_iter):
+        if not len(act):
+            break
+        uv = np.clip(uv0[act] + t[act, None] * dirn[act], lo[act], hi[act])
+        d = surf.derivatives(uv[:, 0], uv[:, 1], order=1)
+        f = d[:, 0, 0, 2] - h[act]
+        df = d[:, 1, 0, 2] * dirn[act, 0] + d[:, 0, 1, 2] * dirn[act, 1]
+        pos = f > 0
+        tpos[act] = np.where(pos, t[act], tpos[act])
+        tneg[act] = np.where(pos, tneg[act], t[act])
+        a, b = np.minimum(tpos[act], tneg[act]), np.maximum(tpos[act], tneg[act])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tn = t[act] - f / df
+        good = np.isfinite(tn) & (tn > a) & (tn < b)
+        tn = np.where(good, tn, 0.5 * (a + b))
+        done = (np.abs(f) <= Z_TOL) | (b - a <= 1e-15 * (np.abs(a) + np.abs(b)) + 1e-300)
+        t[act] = np.where(done, t[act], tn)
+        act = act[~done]
+    return np.clip(uv0 + t[:, None] * dirn, lo, hi)
+
+
+def _domain_box(surf: BSplineSurface, n: int):
+    (u0, u1), (v0, v1) = surf.domain
+    return np.tile([u0, v0], (n, 1)), np.tile([u1, v1], (n, 1))
+
+
 def project_to_contour(surf: BSplineSurface, uv0: np.ndarray, h: np.ndarray,
-                       reach: np.ndarray, max_iter: int = 30):
+                       reach: np.ndarray, lo=None, hi=None, max_iter: int = 30):
     """Points of z(u, v) = h near uv0, along the gradient direction at uv0.
 
     Newton on the line uv0 + t d (d the unit gradient of z in (u, v) at uv0),
-    |t| <= reach, kept in the domain.  Returns (uv, r, r_u, r_v, ok)."""
-    (u0, u1), (v0, v1) = surf.domain
-    lo, hi = np.array([u0, v0]), np.array([u1, v1])
+    |t| <= reach, bisection once the root is bracketed; kept in the box
+    [lo, hi] (per point; the domain by default).  Returns (uv, r, r_u, r_v, ok)."""
     n = len(uv0)
+    if lo is None:
+        lo, hi = _domain_box(surf, n)
     d = surf.derivatives(uv0[:, 0], uv0[:, 1], order=1)
     grad = np.column_stack([d[:, 1, 0, 2], d[:, 0, 1, 2]])
     gl = np.linalg.norm(grad, axis=1)
@@ -546,15 +626,96 @@ def project_to_contour(surf: BSplineSurface, uv0: np.ndarray, h: np.ndarray,
         lo_b = np.where(bracket, np.minimum(tl[act], th[act]), -reach[act])
         hi_b = np.where(bracket, np.maximum(tl[act], th[act]), reach[act])
         good = np.isfinite(tn) & (tn > lo_b) & (tn < hi_b)
-        tn = np.where(good, tn, np.where(bracket, 0.5 * (lo_b + hi_b), np.clip(np.nan_to_num(tn), lo_b, hi_b)))
+        tn = np.where(good, tn, np.where(bracket, 0.5 * (lo_b + hi_b),
+                                         np.clip(np.nan_to_num(tn), lo_b, hi_b)))
         t[act] = tn
-        uv[act] = np.clip(uv0[act] + tn[:, None] * dirn[act], lo, hi)
+        uv[act] = np.clip(uv0[act] + tn[:, None] * dirn[act], lo[act], hi[act])
         dd = surf.derivatives(uv[act, 0], uv[act, 1], order=1)
         f[act] = dd[:, 0, 0, 2] - h[act]
         df[act] = np.einsum("ij,ij->i", np.column_stack([dd[:, 1, 0, 2], dd[:, 0, 1, 2]]), dirn[act])
     dd = surf.derivatives(uv[:, 0], uv[:, 1], order=1)
     ok &= np.abs(dd[:, 0, 0, 2] - h) <= 1e3 * Z_TOL
     return uv, dd[:, 0, 0], dd[:, 1, 0], dd[:, 0, 1], ok
+
+
+_BISECTOR_STEPS = np.array([0.125, -0.125, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0, 2.0, -2.0])
+
+
+def arc_midpoints(surf: BSplineSurface, a_uv, b_uv, a_xy, b_xy, h, box=None):
+    """A point of the contour arc between chord ends a and b, near its middle.
+
+    The search stays in the marching cell the chord crosses (box: u0, u1,
+    v0, v1 per chord): the pieces of different cells then never overlap,
+    even where a cell joined two branches of a contour that pass closer than
+    the grid resolves.  First Newton along the gradient from the chord's
+    middle in (u, v).  The point is accepted only if it lies beside the chord
+    (its foot on the chord strictly between the ends), its tangent runs the
+    chord's way and it is within two chord lengths: otherwise it may be on
+    another branch (a pit's next wall, the far side of a sharp corner).  Then
+    the arc is looked for on the chord's perpendicular bisector in (u, v) --
+    the arc from a to b must cross it -- at the sign change of z - h nearest
+    to the chord, up to two chord lengths away.  Returns (uv, r, r_u, r_v, ok)."""
+    n = len(a_uv)
+    if box is None:
+        lo, hi = _domain_box(surf, n)
+    else:
+        lo, hi = box[:, [0, 2]], box[:, [1, 3]]
+    mid = 0.5 * (a_uv + b_uv)
+    luv = np.linalg.norm(b_uv - a_uv, axis=1)
+    uv, r, ru, rv, ok = project_to_contour(surf, mid, h, 2.0 * luv, lo, hi)
+    ok &= _beside(r[:, :2], ru, rv, a_xy, b_xy)
+    bad = np.flatnonzero(~ok)
+    if len(bad):
+        c = b_uv[bad] - a_uv[bad]
+        perp = np.column_stack([-c[:, 1], c[:, 0]])           # length luv
+        m = mid[bad]
+        hb = h[bad]
+        lb, ub = lo[bad], hi[bad]
+        f0 = surf.evaluate(m[:, 0], m[:, 1])[:, 2] - hb
+        ts = _BISECTOR_STEPS[None, :] * np.ones((len(bad), 1))
+        pts = np.clip(m[:, None, :] + ts[..., None] * perp[:, None, :], lb[:, None, :], ub[:, None, :])
+        fz = surf.evaluate(pts[..., 0].ravel(), pts[..., 1].ravel())[:, 2].reshape(ts.shape) - hb[:, None]
+        flip = (fz > 0) != (f0 > 0)[:, None]
+        has = flip.any(axis=1)
+        k = np.argmax(flip, axis=1)
+        # bracket: from the half step on the same side (tested, no flip) to the flip
+        t1 = _BISECTOR_STEPS[k]
+        t0 = np.where(np.abs(t1) > 0.125, t1 / 2.0, 0.0)
+        sel = np.flatnonzero(has)
+        if len(sel):
+            uvb = _line_root(surf, m[sel], perp[sel], hb[sel], t0[sel], t1[sel], lb[sel], ub[sel])
+            d = surf.derivatives(uvb[:, 0], uvb[:, 1], order=1)
+            okb = np.abs(d[:, 0, 0, 2] - hb[sel]) <= 1e3 * Z_TOL
+            okb &= _beside(d[:, 0, 0, :2], d[:, 1, 0], d[:, 0, 1], a_xy[bad[sel]], b_xy[bad[sel]],
+                           loose=True)
+            idx = bad[sel]
+            uv[idx], r[idx], ru[idx], rv[idx] = uvb, d[:, 0, 0], d[:, 1, 0], d[:, 0, 1]
+            ok[idx] = okb
+    return uv, r, ru, rv, ok
+
+
+def chord_height_error(surf: BSplineSurface, a_uv, b_uv, h) -> np.ndarray:
+    """max |z - h| at 1/4, 1/2, 3/4 of the chords in (u, v): how far the
+    chord is from lying on the surface, measured vertically."""
+    f = np.array([0.25, 0.5, 0.75])
+    p = a_uv[:, None, :] + f[None, :, None] * (b_uv - a_uv)[:, None, :]
+    z = surf.evaluate(p[..., 0].ravel(), p[..., 1].ravel())[:, 2].reshape(p.shape[:2])
+    return np.abs(z - h[:, None]).max(axis=1)
+
+
+def _beside(m, ru, rv, a, b, loose: bool = False):
+    """m's foot on the chord a-b lies between the ends, m within two chord
+    lengths, and (unless loose) the contour at m runs from a towards b."""
+    c = b - a
+    L2 = np.einsum("ij,ij->i", c, c)
+    s = np.einsum("ij,ij->i", m - a, c) / np.where(L2 > 0, L2, 1.0)
+    near = np.einsum("ij,ij->i", m - 0.5 * (a + b), m - 0.5 * (a + b)) <= 4.0 * L2
+    good = (s > 0.0) & (s < 1.0) & near
+    if not loose:
+        n = np.cross(ru, rv)
+        t = np.column_stack([-n[:, 1], n[:, 0]])
+        good &= np.einsum("ij,ij->i", t, c) > 0
+    return good
 
 
 def chord_ok(pa, pb, ta, tb, tol):

@@ -26,18 +26,20 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from shapely.geometry import MultiPolygon
 
 from ..errors import QR3DError
 from ..solid import SolidSpec
-from .contours import (CONTOUR, WALL, PatchGraph, SliceGrid, chord_ok, make_grid,
-                       patch_contours, project_to_contour)
+from .contours import (CONTOUR, WALL, PatchGraph, SliceGrid, arc_midpoints, chord_height_error,
+                       chord_ok, make_grid, patch_contours, with_lines)
 from .loops import LINK, SectionWarning, link_terminals, order_loops, rings_to_polygons
 
 EPS_H = 1e-9            # planes are moved down by this much (mm): see the module docstring
 DEFAULT_CHORD_TOL = 0.001
 BATCH_PLANES = 32
 MAX_ROUNDS = 40         # halvings of a chord
+REGRID_ROUNDS = 4       # grid refinements where a chord's arc is not found
 CHORD_MARGIN = 0.95     # chords are accepted at 0.95 x chord_tol (the estimate is not a bound)
 
 
@@ -112,19 +114,41 @@ class Slicer:
 
     # -- one batch of planes ------------------------------------------------
     def _batch(self, zb: np.ndarray) -> list[LayerContours]:
+        """Slice a batch; where a chord's arc cannot be found (the grid joined
+        two branches of the contour in one cell: a feature finer than the
+        grid), add grid lines through the chord's middle and slice again."""
+        for attempt in range(REGRID_ROUNDS + 1):
+            out, fails = self._batch_once(zb)
+            if not fails:
+                return out
+            if attempt == REGRID_ROUNDS:
+                break
+            for k, uv in fails.items():
+                self.grids[k] = with_lines(self.grids[k], uv[:, 0], uv[:, 1])
+        n = sum(len(uv) for uv in fails.values())
+        self.unrefined += n
+        zs = ", ".join(f"{z:g}" for z in sorted(self._failed_z))
+        warnings.warn(f"section at z = {zs}: {n} chord(s) could not be refined to"
+                      f" {self.chord_tol:g} mm (no contour point found near their middle,"
+                      f" even on a grid refined {REGRID_ROUNDS} times there)",
+                      SectionWarning, stacklevel=4)
+        return out
+
+    def _batch_once(self, zb: np.ndarray):
         hs = zb - EPS_H
         graphs = [patch_contours(g, hs) for g in self.grids]
         n = [len(gr.succ) for gr in graphs]
         off = np.concatenate([[0], np.cumsum(n)])
         plane = np.concatenate([gr.plane for gr in graphs])
         if len(plane) == 0:
-            return [LayerContours(float(z), float(h), ()) for z, h in zip(zb, hs)]
+            return [LayerContours(float(z), float(h), ()) for z, h in zip(zb, hs)], {}
         patch = np.concatenate([np.full(len(gr.succ), k) for k, gr in enumerate(graphs)])
         uv = np.concatenate([gr.uv for gr in graphs])
         xyz = np.concatenate([gr.xyz for gr in graphs])
         tan = np.concatenate([gr.tangent for gr in graphs])
         kind = np.concatenate([gr.kind for gr in graphs])
         chord = np.concatenate([gr.chord for gr in graphs])
+        box = np.concatenate([gr.box for gr in graphs])
         succ = np.concatenate([np.where(gr.succ >= 0, gr.succ + off[k], -1)
                                for k, gr in enumerate(graphs)])
 
@@ -140,23 +164,30 @@ class Slicer:
             bad = int(np.flatnonzero(succ < 0)[0]) if np.any(succ < 0) else int(np.flatnonzero(cnt != 1)[0])
             raise describe(bad, "the contour graph is not a set of loops (internal error)")
         lab, rank = order_loops(succ)
-        key = rank.astype(float)
 
         # refine contour chords until each is within chord_tol of its arc
-        new = self._refine(np.flatnonzero(chord == CONTOUR), succ, plane, patch, uv, xyz,
-                           tan, lab, key, hs)
+        first = np.flatnonzero(chord == CONTOUR)
+        args = (succ, plane, patch, uv, xyz, tan, box, lab, rank, hs)
+        new, fails = self._refine(first, *args)
+        self._failed_z = set()
+        new = self._untangle_saddles(first, new, fails, args)
+        new = self._drop_tangled(new, fails, args)
+        self._failed_z = {float(zb[k]) for k in fails.pop("planes", [])}
         keep = chord != LINK
         after = np.zeros(len(succ), dtype=bool)       # the piece's first node after a join
         after[succ[~keep]] = True
         P = np.concatenate([plane[keep], new[0]])
         Lb = np.concatenate([lab[keep], new[1]])
-        K = np.concatenate([key[keep], new[2]])
+        # order along a loop: (rank of the grid node, fraction of the chord after it);
+        # two keys, as chords halved many times would outrun a float's precision
+        K = np.concatenate([rank[keep], new[2]])
+        F = np.concatenate([np.zeros(int(keep.sum())), new[6]])
         XY = np.concatenate([xyz[keep, :2], new[3]])
         UV = np.concatenate([uv[keep], new[4]])
         PA = np.concatenate([patch[keep], new[5]])
         KI = np.concatenate([kind[keep], np.full(len(new[0]), CONTOUR, dtype=np.int8)])
         AF = np.concatenate([after[keep], np.zeros(len(new[0]), dtype=bool)])
-        o = np.lexsort((K, Lb, P))
+        o = np.lexsort((F, K, Lb, P))
         P, Lb, XY, UV, PA, KI, AF = P[o], Lb[o], XY[o], UV[o], PA[o], KI[o], AF[o]
         brk = np.flatnonzero(np.diff(Lb) != 0) + 1
         starts = np.concatenate([[0], brk])
@@ -165,21 +196,110 @@ class Slicer:
         for a, b in zip(starts.tolist(), ends.tolist()):
             per_plane[int(P[a])].append(Loop(XY[a:b], UV[a:b], PA[a:b], KI[a:b],
                                              np.roll(AF[a:b], -1)))
-        return [LayerContours(float(z), float(h), tuple(lp)) for z, h, lp in zip(zb, hs, per_plane)]
+        return [LayerContours(float(z), float(h), tuple(lp)) for z, h, lp in zip(zb, hs, per_plane)], fails
 
-    def _refine(self, first, succ, plane, patch, uv, xyz, tan, lab, key, hs):
+    def _untangle_saddles(self, first, new, fails, args):
+        """A saddle cell holds two pieces of contour; where they pass closer
+        than twice the chord tolerance, their chords may cross although the
+        curves do not.  Such pairs are refined again at a quarter of the
+        tolerance (up to four times), which separates them."""
+        succ, plane, patch, uv, xyz = args[:5]
+        box = args[6]
+        key = np.column_stack([plane[first], patch[first], box[first]])
+        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        two = np.flatnonzero(cnt[inv] == 2)
+        if not len(two):
+            return new
+        order = np.argsort(inv[two], kind="stable")
+        pairs = first[two[order]].reshape(-1, 2)            # the two pieces of each saddle cell
         tol = self.chord_tol
+        for _ in range(4):
+            crossing = self._crossing_pairs(pairs, new, succ, xyz)
+            if not len(crossing):
+                break
+            tol /= 4.0
+            redo = crossing.ravel()
+            more, f2 = self._refine(redo, *args, tol=tol)
+            for k, v in f2.items():
+                if k != "planes":
+                    fails[k] = np.concatenate([fails[k], v]) if k in fails else v
+            drop = np.isin(new[7], redo)
+            new = [np.concatenate([x[~drop], y]) for x, y in zip(new, more)]
+            pairs = crossing
+        return new
+
+    def _drop_tangled(self, new, fails, args):
+        """A piece whose refined polyline crosses itself has followed two
+        branches of the contour that pass closer than twice the chord
+        tolerance inside one cell (split by a ridge or valley too shallow for
+        the grid).  It goes back to its straight chord: kept if that lies
+        within chord_tol of the surface vertically, else reported (the caller
+        refines the grid there)."""
+        succ, plane, patch, uv, xyz = args[:5]
+        hs = args[9]
+        seg, frac, pts = new[7], new[6], new[3]
+        if not len(seg):
+            return new
+        o = np.lexsort((frac, seg))
+        seg_s = seg[o]
+        useg, start, counts = np.unique(seg_s, return_index=True, return_counts=True)
+        g = np.arange(len(useg))
+        flat = np.empty((len(seg_s) + 2 * len(useg), 2))
+        flat[np.arange(len(seg_s)) + 2 * np.repeat(g, counts) + 1] = pts[o]
+        flat[start + 2 * g] = xyz[useg, :2]
+        flat[start + counts + 2 * g + 1] = xyz[succ[useg], :2]
+        lines = shapely.linestrings(flat, indices=np.repeat(g, counts + 2))
+        bad = useg[~shapely.is_simple(lines)]
+        if not len(bad):
+            return new
+        for k in np.unique(patch[bad]):
+            b = bad[patch[bad] == k]
+            surf = self.grids[int(k)].surf
+            steep = chord_height_error(surf, uv[b], uv[succ[b]], hs[plane[b]]) > self.chord_tol
+            if steep.any():
+                mids = 0.5 * (uv[b[steep]] + uv[succ[b[steep]]])
+                fails[int(k)] = np.concatenate([fails[int(k)], mids]) if int(k) in fails else mids
+                planes = fails.get("planes", [])
+                fails["planes"] = sorted(set(planes) | set(plane[b[steep]].tolist()))
+        drop = np.isin(seg, bad)
+        return [x[~drop] for x in new]
+
+    @staticmethod
+    def _crossing_pairs(pairs, new, succ, xyz):
+        """The pairs of pieces (start nodes) whose refined polylines cross."""
+        seg, frac, pts = new[7], new[6], new[3]
+        lines = []
+        for a in pairs.ravel():
+            m = np.flatnonzero(seg == a)
+            m = m[np.argsort(frac[m])]
+            lines.append(np.concatenate([xyz[a:a + 1, :2], pts[m], xyz[succ[a]:succ[a] + 1, :2]]))
+        ls = np.array([shapely.LineString(x) for x in lines], dtype=object)
+        hit = shapely.intersects(ls[0::2], ls[1::2])
+        return pairs[np.asarray(hit, dtype=bool)]
+
+    def _refine(self, first, succ, plane, patch, uv, xyz, tan, box, lab, rank, hs, tol=None):
+        """Halve the contour chords that chord_ok does not accept, with the new
+        point on the arc (arc_midpoints), until every chord is accepted.
+
+        A chord whose arc is not found in its cell joins two branches that pass
+        closer than the grid resolves; it is kept when it lies within chord_tol
+        of the surface measured vertically (the branches are split by a ridge or
+        a valley lower than that), and otherwise reported as failed (the caller
+        refines the grid there)."""
+        tol = self.chord_tol if tol is None else tol
         a = first
         b = succ[a]
         # pending chords, by value
         A_xy, B_xy = xyz[a, :2], xyz[b, :2]
         A_t, B_t = tan[a], tan[b]
         A_uv, B_uv = uv[a], uv[b]
-        pa, pl, lb = patch[a], plane[a], lab[a]
-        k0 = key[a]
+        pa, pl, lb, bx = patch[a], plane[a], lab[a], box[a]
+        k0 = rank[a]
+        sg = a.copy()                               # the segment a chord belongs to
+        f0 = np.zeros(len(a))
         w = np.ones(len(a))
-        outs = [[] for _ in range(6)]
-        failed = 0
+        outs = [[] for _ in range(8)]
+        failed: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []   # (patch, plane, uv)
         for rnd in range(MAX_ROUNDS + 1):
             if not len(pa):
                 break
@@ -188,51 +308,53 @@ class Slicer:
             if not sel.any():
                 break
             if rnd == MAX_ROUNDS:
-                failed += int(sel.sum())
+                failed.append((pa[sel], pl[sel], 0.5 * (A_uv[sel] + B_uv[sel])))
                 break
             A_xy, B_xy, A_t, B_t, A_uv, B_uv = (x[sel] for x in (A_xy, B_xy, A_t, B_t, A_uv, B_uv))
-            pa, pl, lb, k0, w = pa[sel], pl[sel], lb[sel], k0[sel], w[sel]
-            mid = 0.5 * (A_uv + B_uv)
-            # an arc may bulge further than its chord is long (a hairpin round
-            # the tip of a thin cap): look up to 4, then 16 chord lengths away
-            reach = 4.0 * np.linalg.norm(B_uv - A_uv, axis=1)
-            M_uv = np.empty_like(mid)
+            pa, pl, lb, bx, k0, sg, f0, w = (x[sel] for x in (pa, pl, lb, bx, k0, sg, f0, w))
+            M_uv = np.empty_like(A_uv)
             M_xy = np.empty_like(A_xy)
             M_t = np.empty_like(A_t)
             good = np.zeros(len(pa), dtype=bool)
+            flat = np.zeros(len(pa), dtype=bool)
             for k in np.unique(pa):
                 m = pa == k
                 surf = self.grids[int(k)].surf
-                muv, r, ru, rv, okp = project_to_contour(surf, mid[m], hs[pl[m]], reach[m])
-                if not okp.all():
-                    f = np.flatnonzero(~okp)
-                    res = project_to_contour(surf, mid[m][f], hs[pl[m]][f], 4.0 * reach[m][f])
-                    muv[f], r[f], ru[f], rv[f], okp[f] = res
+                muv, r, ru, rv, okp = arc_midpoints(surf, A_uv[m], B_uv[m], A_xy[m], B_xy[m],
+                                                    hs[pl[m]], bx[m])
                 M_uv[m], M_xy[m] = muv, r[:, :2]
                 n = np.cross(ru, rv)
                 M_t[m] = np.column_stack([-n[:, 1], n[:, 0]])
                 good[m] = okp
-            failed += int((~good).sum())
-            # keep only points that landed on the contour; the others stay unrefined chords
+                if not okp.all():
+                    f = np.flatnonzero(m)[~okp]
+                    flat[f] = chord_height_error(surf, A_uv[f], B_uv[f], hs[pl[f]]) <= tol
+            lost = ~good & ~flat
+            if lost.any():
+                failed.append((pa[lost], pl[lost], 0.5 * (A_uv[lost] + B_uv[lost])))
             g = good
-            km = k0[g] + 0.5 * w[g]
-            for lst, val in zip(outs, (pl[g], lb[g], km, M_xy[g], M_uv[g], pa[g])):
+            fm = f0[g] + 0.5 * w[g]
+            for lst, val in zip(outs, (pl[g], lb[g], k0[g], M_xy[g], M_uv[g], pa[g], fm, sg[g])):
                 lst.append(val)
             hw = 0.5 * w[g]
             A_xy, B_xy = np.concatenate([A_xy[g], M_xy[g]]), np.concatenate([M_xy[g], B_xy[g]])
             A_t, B_t = np.concatenate([A_t[g], M_t[g]]), np.concatenate([M_t[g], B_t[g]])
             A_uv, B_uv = np.concatenate([A_uv[g], M_uv[g]]), np.concatenate([M_uv[g], B_uv[g]])
-            pa, pl, lb = (np.concatenate([x[g], x[g]]) for x in (pa, pl, lb))
-            k0 = np.concatenate([k0[g], km])
+            pa, pl, lb, bx, k0, sg = (np.concatenate([x[g], x[g]]) for x in (pa, pl, lb, bx, k0, sg))
+            f0 = np.concatenate([f0[g], fm])
             w = np.concatenate([hw, hw])
+        fails: dict = {}
         if failed:
-            self.unrefined += failed
-            zs = ", ".join(f"{z + EPS_H:g}" for z in np.unique(hs[pl]))
-            warnings.warn(f"section at z = {zs}: {failed} chord(s) could not be refined to"
-                          f" {tol:g} mm (no contour point found near their middle)",
-                          SectionWarning, stacklevel=4)
-        shapes = [(0,), (0,), (0,), (0, 2), (0, 2), (0,)]
-        return [np.concatenate(o) if o else np.zeros(s) for o, s in zip(outs, shapes)]
+            fp = np.concatenate([f[0] for f in failed])
+            fl = np.concatenate([f[1] for f in failed])
+            fu = np.concatenate([f[2] for f in failed])
+            if len(fp):
+                fails = {int(k): fu[fp == k] for k in np.unique(fp)}
+                fails["planes"] = np.unique(fl).tolist()
+        shapes = [(0,), (0,), (0,), (0, 2), (0, 2), (0,), (0,), (0,)]
+        ints = (True, True, True, False, False, True, False, True)
+        return [np.concatenate(o) if o else np.zeros(s, dtype=np.int64 if i else float)
+                for o, s, i in zip(outs, shapes, ints)], fails
 
 
 def _spec(spec_or_part) -> SolidSpec:
