@@ -92,7 +92,8 @@ class _Wire:
             return len(data)
         if not self.per_byte:
             return len(data) if now >= start + len(data) * self.dt else 0
-        return max(0, min(len(data), int((now - start) / self.dt + 1e-9)))
+        # the epsilon absorbs float error: event times come from start + k * dt
+        return max(0, min(len(data), int((now - start) / self.dt + 1e-6)))
 
     def available(self, now: float) -> int:
         total = 0
@@ -158,6 +159,7 @@ class Serial(SerialBase):
         self._to_fw = _Wire(self.cfg.baud, per_byte=True)
         self._to_host = _Wire(self.cfg.baud, per_byte=False)
         now = time.monotonic()
+        self._t = now                        # the firmware's clock (event time)
         self.firmware = Firmware(self.cfg, self._fw_output, now)
         if self.cfg.name:
             with _registry_lock:
@@ -193,26 +195,48 @@ class Serial(SerialBase):
 
     # ----------------------------------------------------------- firmware side
     def _fw_output(self, data: bytes) -> float:
-        end = self._to_host.push(time.monotonic(), data)
+        end = self._to_host.push(self._t, data)
         self._cond.notify_all()
         return end
 
     def _run(self):
+        """Discrete-event loop in real time.
+
+        The firmware acts at event times (a newline arriving, a move ending,
+        printing done), not at the moment this thread happens to wake: on a
+        loaded machine the thread may wake late, and a real firmware would
+        not have been late.  It catches up event by event, stamping its
+        output with each event's time.
+        """
         fw = self.firmware
         with self._cond:
+            wake = self._poll(time.monotonic())  # the firmware's own next event
             while not self._stop:
                 now = time.monotonic()
-                fw.receive(self._to_fw.take(now))
-                wake = fw.run(now)
+                due = wake
                 if fw.wants_input():
                     nl = self._to_fw.next_newline()
                     if nl is not None:
-                        wake = nl if wake is None else min(wake, nl)
-                if fw.dead and fw.vanish_at is not None and wake is None:
-                    wake = now + 0.05       # keep an eye on the vanish deadline
-                timeout = None if wake is None else max(0.0, wake - time.monotonic())
-                if timeout is None or timeout > 0:
-                    self._cond.wait(timeout)
+                        nl = max(nl, fw.busy_until)      # still printing: reads after
+                        if due is None or nl < due:
+                            due = nl
+                if due is not None and due <= now:
+                    wake = self._poll(due)
+                    continue
+                if not fw.wants_input():
+                    # not reading: bytes pile up in (and may overflow) the RX ring
+                    fw.receive(self._to_fw.take(max(now, self._t)))
+                if fw.vanish_at is not None:
+                    due = now + 0.05 if due is None else min(due, now + 0.05)
+                # woken early by write(): new bytes, so look again
+                self._cond.wait(None if due is None else due - now)
+
+    def _poll(self, t: float):
+        """Let the firmware act at time t (monotonic); its next wake-up time."""
+        self._t = max(self._t, t)
+        fw = self.firmware
+        fw.receive(self._to_fw.take(self._t))
+        return fw.run(self._t)
 
     # --------------------------------------------------------------- host side
     def _check(self):

@@ -33,7 +33,8 @@ def short_moves(count: int, seed: int = 0, feed_mm_s: float = 40.0,
                 seg: tuple[float, float] = (0.25, 0.5)) -> list[str]:
     """``count`` short extruding segments (seg mm long at feed_mm_s), a wandering path."""
     rng = random.Random(seed)
-    out = ["G90", "M82", "G92 E0", f"G1 X100 Y100 F{feed_mm_s * 60:.0f}"]
+    # G92 puts the head at the path's start: no long travel move to wait for
+    out = ["G90", "M82", "G92 X100 Y100 E0", f"G1 F{feed_mm_s * 60:.0f}"]
     x, y, e, heading = 100.0, 100.0, 0.0, 0.0
     for _ in range(count):
         heading += rng.uniform(-0.6, 0.6)

@@ -160,7 +160,8 @@ class Firmware:
         return (now - self.t0) * self.cfg.speed
 
     def real(self, t_sim: float) -> float:
-        return self.t0 + t_sim / self.cfg.speed
+        # a hair late, so that sim(real(t)) >= t despite float rounding
+        return self.t0 + t_sim / self.cfg.speed + 1e-7
 
     def _thermal(self, now: float) -> None:
         s = self.sim(now)

@@ -18,10 +18,10 @@ def _open(**params):
     return s
 
 
-def _read_until(s, marker, limit=3.0):
+def _read_until(s, marker, limit=3.0, count=1):
     buf = b""
     end = time.monotonic() + limit
-    while marker not in buf and time.monotonic() < end:
+    while buf.count(marker) < count and time.monotonic() < end:
         buf += s.read(256)
     return buf
 
@@ -113,7 +113,7 @@ def test_heating_waits_report_temperatures():
     s = _open(speed=200)
     try:
         s.write(b"M104 S215\nM109 S215\n")
-        out = _read_until(s, b"ok\nok\n", limit=5).decode().splitlines()
+        out = _read_until(s, b"ok\n", limit=5, count=2).decode().splitlines()
         reports = [l for l in out if l.startswith("T:")]
         assert len(reports) >= 5 and "/215.00" in reports[0]
         assert any("busy: processing" in l for l in out)
@@ -152,8 +152,9 @@ def test_byte_rate_emulation():
     try:
         t0 = time.monotonic()
         s.write(b"M8888 Q1\n" * 10)                      # 90 bytes -> ~94 ms
-        out = _read_until(s, b'Q1"\nok\n' * 10, limit=3)
-        assert out.count(b"ok") == 10 and time.monotonic() - t0 > 0.09 + 0.3
+        out = _read_until(s, b"ok\n", limit=3, count=10)
+        # 90 bytes there, 10 x 31 bytes back, both at 960 bytes/s
+        assert out.count(b"ok") == 10 and 0.35 < time.monotonic() - t0 < 1.5
     finally:
         s.close()
 
