@@ -132,6 +132,8 @@ class SliceGrid:
     span_v: np.ndarray
     line_u: np.ndarray              # (ncu, nv, 2, 4): u-lines at v_j: values, d/dv
     line_v: np.ndarray              # (nu, ncv, 2, 4): v-lines at u_i: values, d/du
+    power_u: np.ndarray = field(default=None)   # (nu-1, p+1, p+1): control values -> power coefficients
+    power_v: np.ndarray = field(default=None)   # (nv-1, q+1, q+1)
     perimeter: np.ndarray = field(default=None)     # (P, 2) grid nodes, CCW, cyclic
     perim_side: np.ndarray = field(default=None)    # side of the step P[n] -> P[n+1]
 
@@ -183,7 +185,9 @@ def grid_on(surf: BSplineSurface, index: int, outer, us: np.ndarray, vs: np.ndar
     span_u = find_span(surf.knots_u, p, us[:-1])
     span_v = find_span(surf.knots_v, q, vs[:-1])
     g = SliceGrid(surf, index, tuple(bool(o) for o in outer), us, vs, xyz, zc,
-                  span_u, span_v, line_u, line_v)
+                  span_u, span_v, line_u, line_v,
+                  _power_matrices(surf.knots_u, p, us, span_u),
+                  _power_matrices(surf.knots_v, q, vs, span_v))
     g.perimeter, g.perim_side = _perimeter(len(us), len(vs))
     return g
 
@@ -309,51 +313,82 @@ def _expand(k0: np.ndarray, k1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return item, plane
 
 
-def _line_eval(knots, p, span, coef, t):
-    """Point and both first derivatives along grid lines.
-
-    coef (N, p+1, 2, 4): homogeneous control values of the line and of its
-    cross derivative.  Returns r, r_t (along), r_x (across): (N, 3) each."""
-    b = basis_derivatives(knots, p, t, span, 1)                 # (N, 2, p+1)
-    P = np.einsum("nr,nrc->nc", b[:, 0], coef[:, :, 0])
-    Pt = np.einsum("nr,nrc->nc", b[:, 1], coef[:, :, 0])
-    Px = np.einsum("nr,nrc->nc", b[:, 0], coef[:, :, 1])
-    w = P[:, 3:]
-    r = P[:, :3] / w
-    return r, (Pt[:, :3] - r * Pt[:, 3:]) / w, (Px[:, :3] - r * Px[:, 3:]) / w
+def _power_matrices(knots, p, t, span) -> np.ndarray:
+    """Per grid interval [t_i, t_i+1]: the matrix taking the p+1 control
+    values of its knot span to the power coefficients in tau = (t - t_i) /
+    (t_i+1 - t_i), tau in [0, 1] (a well-conditioned local basis)."""
+    n = len(t) - 1
+    tau = np.linspace(0.0, 1.0, p + 1)
+    x = (t[:-1, None] + np.diff(t)[:, None] * tau).ravel()
+    b = basis_derivatives(knots, p, x, np.repeat(span, p + 1), 0)[:, 0, :].reshape(n, p + 1, p + 1)
+    vander = tau[:, None] ** np.arange(p + 1)[None, :]
+    return np.linalg.solve(vander[None], b)                     # (n, p+1 coefficient, p+1 control)
 
 
-def _line_roots(knots, p, span, coef, a, b, za, zb, h):
-    """Root of z(t) = h on [a, b] along grid lines (one sign change)."""
-    gc = coef[:, :, 0, 2] - h[:, None] * coef[:, :, 0, 3]        # w (z - h) control values
-    wc = coef[:, :, 0, 3]
-    a_in = za > h
-    xh = np.where(a_in, a, b)       # g > 0 there
-    xl = np.where(a_in, b, a)       # g <= 0 there
+def _horner(c: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Value and derivative of sum c[..., k] x^k (coefficients on the last axis
+    of c, or c (N, p+1, m) with x (N,): then on axis 1)."""
+    if c.ndim == 3:
+        x = x[:, None]
+        val = c[:, -1]
+        der = np.zeros_like(val)
+        for k in range(c.shape[1] - 2, -1, -1):
+            der = der * x + val
+            val = val * x + c[:, k]
+        return val, der
+    val = c[:, -1].copy()
+    der = np.zeros_like(val)
+    for k in range(c.shape[1] - 2, -1, -1):
+        der = der * x + val
+        val = val * x + c[:, k]
+    return val, der
+
+
+def _power_roots(m, coef, a, b, za, h):
+    """Roots of z = h on grid edges [a, b] (one sign change), in the local
+    power basis: Newton safeguarded by bisection on tau in [0, 1].
+
+    m (N, p+1, p+1) power matrices, coef (N, p+1, 2, 4) homogeneous control
+    values of the line and of its cross derivative.  Returns t, r, r_t, r_x."""
+    pw = np.einsum("nkr,nrc->nkc", m, coef[:, :, 0, :])      # (N, p+1, 4): line, power basis
+    px = np.einsum("nkr,nrc->nkc", m, coef[:, :, 1, :])      # cross derivative
+    g = pw[:, :, 2] - h[:, None] * pw[:, :, 3]                # w (z - h)
+    w = pw[:, :, 3]
+    hi_pos = ~(za > h)              # g(1) > 0 when g(0) <= 0
+    tl = np.zeros(len(h))           # g <= 0 side ... oriented below
+    th = np.ones(len(h))
+    flip = ~hi_pos
+    tl[flip], th[flip] = 1.0, 0.0   # tl: g <= 0, th: g > 0
+    g0, g1 = g[:, 0], g.sum(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        f = np.clip((h - za) / (zb - za), 0.0, 1.0)
-    x = np.where(np.isfinite(f), a + (b - a) * f, 0.5 * (a + b))
+        x = np.clip(g0 / (g0 - g1), 0.0, 1.0)
+    x = np.where(np.isfinite(x), x, 0.5)
     act = np.arange(len(x))
     for _ in range(100):
         if not len(act):
             break
-        bas = basis_derivatives(knots, p, x[act], span[act], 1)
-        g = np.einsum("nr,nr->n", bas[:, 0], gc[act])
-        dg = np.einsum("nr,nr->n", bas[:, 1], gc[act])
-        w = np.einsum("nr,nr->n", bas[:, 0], wc[act])
-        pos = g > 0
-        xh[act] = np.where(pos, x[act], xh[act])
-        xl[act] = np.where(pos, xl[act], x[act])
-        lo = np.minimum(xl[act], xh[act])
-        hi = np.maximum(xl[act], xh[act])
+        gv, gd = _horner(g[act], x[act])
+        wv = _horner(w[act], x[act])[0]
+        pos = gv > 0
+        th[act] = np.where(pos, x[act], th[act])
+        tl[act] = np.where(pos, tl[act], x[act])
+        lo = np.minimum(tl[act], th[act])
+        hi = np.maximum(tl[act], th[act])
         with np.errstate(divide="ignore", invalid="ignore"):
-            newton = x[act] - g / dg
-        ok = np.isfinite(newton) & (newton > lo) & (newton < hi)
-        nxt = np.where(ok, newton, 0.5 * (lo + hi))
-        done = (np.abs(g) <= Z_TOL * np.abs(w)) | (hi - lo <= 4e-16 * np.maximum(np.abs(lo), np.abs(hi)) + 1e-300)
-        x[act] = np.where(done, x[act], nxt)
+            nx = x[act] - gv / gd
+        ok = np.isfinite(nx) & (nx > lo) & (nx < hi)
+        nx = np.where(ok, nx, 0.5 * (lo + hi))
+        done = (np.abs(gv) <= Z_TOL * np.abs(wv)) | (hi - lo <= 1e-15)
+        x[act] = np.where(done, x[act], nx)
         act = act[~done]
-    return x
+    P, Pd = _horner(pw, x)
+    Px = _horner(px, x)[0]
+    wgt = P[:, 3:]
+    r = P[:, :3] / wgt
+    span = (b - a)[:, None]
+    rt = (Pd[:, :3] - r * Pd[:, 3:]) / wgt / span
+    rx = (Px[:, :3] - r * Px[:, 3:]) / wgt
+    return a + (b - a) * x, r, rt, rx
 
 
 @dataclass
@@ -373,6 +408,7 @@ class PatchGraph:
     succ: np.ndarray        # (N,)
     chord: np.ndarray       # (N,) kind of the chord to succ
     box: np.ndarray         # (N, 4) u0, u1, v0, v1 of the cell the chord to succ crosses
+    saddles: np.ndarray     # (S, 2) start nodes of the two pieces in each saddle cell
 
 
 def _tangent(ru: np.ndarray, rv: np.ndarray) -> np.ndarray:
@@ -431,8 +467,7 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
         i, j = np.divmod(e, nv)
         sp = g.span_u[i]
         coef = g.line_u[sp[:, None] - p + np.arange(p + 1), j[:, None]]       # (N, p+1, 2, 4)
-        t = _line_roots(surf.knots_u, p, sp, coef, g.us[i], g.us[i + 1], Z[i, j], Z[i + 1, j], h[isu])
-        r, rt, rx = _line_eval(surf.knots_u, p, sp, coef, t)
+        t, r, rt, rx = _power_roots(g.power_u[i], coef, g.us[i], g.us[i + 1], Z[i, j], h[isu])
         uv[isu] = np.column_stack([t, g.vs[j]])
         xyz[isu] = r
         tan[isu] = _tangent(rt, rx)
@@ -442,8 +477,7 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
         i, j = np.divmod(e, nv - 1)
         sp = g.span_v[j]
         coef = g.line_v[i[:, None], sp[:, None] - q + np.arange(q + 1)]
-        t = _line_roots(surf.knots_v, q, sp, coef, g.vs[j], g.vs[j + 1], Z[i, j], Z[i, j + 1], h[isv])
-        r, rt, rx = _line_eval(surf.knots_v, q, sp, coef, t)
+        t, r, rt, rx = _power_roots(g.power_v[j], coef, g.vs[j], g.vs[j + 1], Z[i, j], h[isv])
         uv[isv] = np.column_stack([g.us[i], t])
         xyz[isv] = r
         tan[isv] = _tangent(rx, rt)
@@ -472,6 +506,7 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
                           ci * nv + cj + 1,                       # e2: top (u-edge i, j+1)
                           n_ue + ci * (nv - 1) + cj], axis=1)     # e3: left (v-edge i, j)
         rows = np.arange(len(cell))
+        starts = []
         for s in (0, 1):
             se = _TABLE[case, centre, s]                          # (M, 2)
             has = se[:, 0] >= 0
@@ -483,6 +518,13 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
             succ[a] = b
             i_, j_ = ci[r_], cj[r_]
             box[a] = np.column_stack([g.us[i_], g.us[i_ + 1], g.vs[j_], g.vs[j_ + 1]])
+            starts.append(np.full(len(cell), -1, dtype=np.int64))
+            starts[-1][r_] = a
+        # saddle cells: the start nodes of their two pieces
+        saddles = np.column_stack(starts) if len(starts) == 2 else np.zeros((0, 2), np.int64)
+        saddles = saddles[(saddles >= 0).all(axis=1)] if len(saddles) else saddles
+    else:
+        saddles = np.zeros((0, 2), dtype=np.int64)
 
     # -- walls along outer sides
     nodes_extra = _walls(g, zs, succ, chord, cross_id, n_ue, nv)
@@ -497,7 +539,7 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
         succ = np.concatenate([succ, w_succ])
         chord = np.concatenate([chord, w_chord])
         box = np.concatenate([box, np.zeros((len(w_plane), 4))])
-    return PatchGraph(g, plane, uv, xyz, tan, kind, succ, chord, box)
+    return PatchGraph(g, plane, uv, xyz, tan, kind, succ, chord, box, saddles)
 
 
 def _walls(g: SliceGrid, zs, succ, chord, cross_id, n_ue, nv):
@@ -607,6 +649,7 @@ def project_to_contour(surf: BSplineSurface, uv0: np.ndarray, h: np.ndarray,
     uv = uv0.copy()
     f = d[:, 0, 0, 2] - h
     df = np.einsum("ij,ij->i", grad, dirn)
+    R, RU, RV = d[:, 0, 0].copy(), d[:, 1, 0].copy(), d[:, 0, 1].copy()
     ok = np.zeros(n, dtype=bool)
     act = np.arange(n)
     for _ in range(max_iter):
@@ -633,9 +676,9 @@ def project_to_contour(surf: BSplineSurface, uv0: np.ndarray, h: np.ndarray,
         dd = surf.derivatives(uv[act, 0], uv[act, 1], order=1)
         f[act] = dd[:, 0, 0, 2] - h[act]
         df[act] = np.einsum("ij,ij->i", np.column_stack([dd[:, 1, 0, 2], dd[:, 0, 1, 2]]), dirn[act])
-    dd = surf.derivatives(uv[:, 0], uv[:, 1], order=1)
-    ok &= np.abs(dd[:, 0, 0, 2] - h) <= 1e3 * Z_TOL
-    return uv, dd[:, 0, 0], dd[:, 1, 0], dd[:, 0, 1], ok
+        R[act], RU[act], RV[act] = dd[:, 0, 0], dd[:, 1, 0], dd[:, 0, 1]
+    ok &= np.abs(R[:, 2] - h) <= 1e3 * Z_TOL
+    return uv, R, RU, RV, ok
 
 
 _BISECTOR_STEPS = np.array([0.125, -0.125, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0, 2.0, -2.0])

@@ -38,6 +38,7 @@ from .loops import LINK, SectionWarning, link_terminals, order_loops, rings_to_p
 EPS_H = 1e-9            # planes are moved down by this much (mm): see the module docstring
 DEFAULT_CHORD_TOL = 0.001
 BATCH_PLANES = 32
+GRID_TOL_FACTOR = 5.0   # the grid's chord tolerance (density), x chord_tol
 MAX_ROUNDS = 40         # halvings of a chord
 REGRID_ROUNDS = 4       # grid refinements where a chord's arc is not found
 CHORD_MARGIN = 0.95     # chords are accepted at 0.95 x chord_tol (the estimate is not a bound)
@@ -76,7 +77,7 @@ class Slicer:
             raise ValueError("chord_tol must be > 0")
         self.spec = spec
         self.chord_tol = float(chord_tol)
-        self.grid_tol = float(grid_tol) if grid_tol is not None else 20.0 * self.chord_tol
+        self.grid_tol = float(grid_tol) if grid_tol is not None else GRID_TOL_FACTOR * self.chord_tol
         topo = spec.topology if (spec.kind == "slab" or len(spec.patches) > 1) else None
         outer_set = set(topo.outer) if (topo is not None and spec.kind == "slab") else set()
         self.grids: list[SliceGrid] = []
@@ -116,15 +117,21 @@ class Slicer:
     def _batch(self, zb: np.ndarray) -> list[LayerContours]:
         """Slice a batch; where a chord's arc cannot be found (the grid joined
         two branches of the contour in one cell: a feature finer than the
-        grid), add grid lines through the chord's middle and slice again."""
-        for attempt in range(REGRID_ROUNDS + 1):
-            out, fails = self._batch_once(zb)
+        grid), add grid lines through the chord's middle and slice those
+        planes again.  The finer grid is kept for later planes."""
+        out, fails = self._batch_once(zb)
+        todo = np.arange(len(zb))
+        for _ in range(REGRID_ROUNDS):
             if not fails:
                 return out
-            if attempt == REGRID_ROUNDS:
-                break
             for k, uv in fails.items():
                 self.grids[k] = with_lines(self.grids[k], uv[:, 0], uv[:, 1])
+            todo = todo[np.isin(zb[todo], sorted(self._failed_z))]
+            redo, fails = self._batch_once(zb[todo])
+            for k, lc in zip(todo, redo):
+                out[k] = lc
+        if not fails:
+            return out
         n = sum(len(uv) for uv in fails.values())
         self.unrefined += n
         zs = ", ".join(f"{z:g}" for z in sorted(self._failed_z))
@@ -149,6 +156,7 @@ class Slicer:
         kind = np.concatenate([gr.kind for gr in graphs])
         chord = np.concatenate([gr.chord for gr in graphs])
         box = np.concatenate([gr.box for gr in graphs])
+        saddles = np.concatenate([gr.saddles + off[k] for k, gr in enumerate(graphs)])
         succ = np.concatenate([np.where(gr.succ >= 0, gr.succ + off[k], -1)
                                for k, gr in enumerate(graphs)])
 
@@ -170,7 +178,7 @@ class Slicer:
         args = (succ, plane, patch, uv, xyz, tan, box, lab, rank, hs)
         new, fails = self._refine(first, *args)
         self._failed_z = set()
-        new = self._untangle_saddles(first, new, fails, args)
+        new = self._untangle_saddles(saddles, new, fails, args)
         new = self._drop_tangled(new, fails, args)
         self._failed_z = {float(zb[k]) for k in fails.pop("planes", [])}
         keep = chord != LINK
@@ -198,20 +206,14 @@ class Slicer:
                                              np.roll(AF[a:b], -1)))
         return [LayerContours(float(z), float(h), tuple(lp)) for z, h, lp in zip(zb, hs, per_plane)], fails
 
-    def _untangle_saddles(self, first, new, fails, args):
+    def _untangle_saddles(self, pairs, new, fails, args):
         """A saddle cell holds two pieces of contour; where they pass closer
         than twice the chord tolerance, their chords may cross although the
         curves do not.  Such pairs are refined again at a quarter of the
         tolerance (up to four times), which separates them."""
         succ, plane, patch, uv, xyz = args[:5]
-        box = args[6]
-        key = np.column_stack([plane[first], patch[first], box[first]])
-        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-        two = np.flatnonzero(cnt[inv] == 2)
-        if not len(two):
+        if not len(pairs):
             return new
-        order = np.argsort(inv[two], kind="stable")
-        pairs = first[two[order]].reshape(-1, 2)            # the two pieces of each saddle cell
         tol = self.chord_tol
         for _ in range(4):
             crossing = self._crossing_pairs(pairs, new, succ, xyz)
