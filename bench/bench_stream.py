@@ -11,7 +11,9 @@ Reported per run:
   lines/s      job lines acknowledged per second (handshake excluded)
   limit        baud/10 / mean bytes per line sent (N, checksum, newline included)
   planner      seconds the simulated planner sat empty while lines remained
-               (between its first and last move), and that as a share of the run
+               (between its first and last move), and that as a share of the run;
+               since a move lasts 0.8 of its line's wire time, a host that keeps the
+               link saturated leaves it empty 20 % of the time, no less
 
 Reference: Printrun's printcore reaches about 63 % of the limit at 250000
 baud and 71 % at 115200.
@@ -38,7 +40,7 @@ PRINTCORE = {250000: 0.63, 115200: 0.71}
 MOVE_S = 0.375 / 40.0            # mean segment length / feedrate (simulated seconds)
 
 
-def run(lines: list[str], baud: int, fast: bool) -> dict:
+def run(lines: list[str], baud: int, fast: bool, window: int | None = None) -> dict:
     job = parse_job(lines)
     mean_bytes = sum(len(frame(i + 2, c.text)) + 1 for i, c in enumerate(job.commands)) / len(job)
     wire_s = mean_bytes * 10.0 / baud
@@ -46,7 +48,7 @@ def run(lines: list[str], baud: int, fast: bool) -> dict:
     name = f"bench-{baud}-{int(fast)}"
     port = serial.serial_for_url(f"sim://?baud={baud}&speed={speed:.3f}&boot=0.05&name={name}")
     try:
-        link = Link(port, fast=fast, timeout=5.0)
+        link = Link(port, fast=fast, timeout=5.0, max_inflight=window if fast else None)
         link.connect(boot_wait=2.0, quiet=0.1)
         b0, s0 = link.stats.bytes_sent, link.stats.sent
         t0 = time.monotonic()
@@ -69,15 +71,16 @@ def main(argv=None) -> int:
     ap.add_argument("--lines", type=int, default=20000)
     ap.add_argument("--baud", type=int, nargs="+", default=[250000, 115200])
     ap.add_argument("--mode", nargs="+", default=["safe", "fast"], choices=["safe", "fast"])
+    ap.add_argument("--window", type=int, default=None, help="fast mode: lines in flight (default: the link's)")
     a = ap.parse_args(argv)
     lines = short_moves(a.lines, seed=1)
     print(f"{a.lines} moves of 0.25-0.5 mm at 40 mm/s; sim time sped up so a move takes 0.8 of its "
-          "line's wire time")
+          "line's wire time (so the planner is empty >= 20 % of the time even with a perfect host)")
     print(f"{'baud':>7} {'mode':>4} {'lines':>6} {'time s':>7} {'lines/s':>8} {'limit':>7} "
           f"{'% limit':>8} {'printcore':>9} {'B/line':>6} {'planner empty s':>16} {'resends':>7}")
     for baud in a.baud:
         for mode in a.mode:
-            r = run(lines, baud, mode == "fast")
+            r = run(lines, baud, mode == "fast", a.window)
             ref = PRINTCORE.get(baud)
             print(f"{r['baud']:>7} {r['mode']:>4} {r['lines']:>6} {r['elapsed']:>7.1f} {r['rate']:>8.1f} "
                   f"{r['limit']:>7.1f} {100 * r['share']:>7.1f}% {'' if ref is None else f'{100 * ref:.0f}%':>9} "

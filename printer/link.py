@@ -124,6 +124,7 @@ class Link:
         self._rx = bytearray()
         self._lines: deque[str] = deque()
         self._quiet_since = clock()    # last meaningful line received or line sent
+        self._heard = clock()          # last meaningful line received
         self._last_temps = 0.0
         self._last_poll = 0.0
         self._prev = None              # what the next "ok" belongs to (see _on_ok)
@@ -200,7 +201,7 @@ class Link:
         """Handling every response gets, whatever the state."""
         if isinstance(r, Noise):
             return                      # garbage neither proves life nor changes state
-        self._quiet_since = self.clock()
+        self._quiet_since = self._heard = self.clock()
         if isinstance(r, Fatal):
             self._halt(r.text)
         temps = r.temps if isinstance(r, (Temps, Ok)) and r.temps else None
@@ -234,14 +235,15 @@ class Link:
         raise PrinterHalted("the printer stopped: " + "; ".join(messages))
 
     # ============================================================ handshake
-    def connect(self, boot_wait: float = 3.0, quiet: float = 0.25, attempts: int = 5) -> None:
+    def connect(self, boot_wait: float = 3.0, quiet: float = 0.25, attempts: int = 3) -> None:
         """Wait for the (re)booting board, then number lines from 1.
 
         Opening the port resets most boards (DTR): the bootloader eats input
         for a second or two, then Marlin prints "start" and a banner.  Wait
         for that to settle (or for silence, for boards that do not reset),
         then send M110 N0 + probe + fence until the probe's "Resend: 1"
-        proves the firmware counts from our line 1.
+        proves the firmware counts from our line 1.  A silent port fails
+        after ``attempts`` x 4.5 s at most.
         """
         t0 = self.clock()
         seen = False
@@ -257,7 +259,7 @@ class Link:
         self.log.event("handshake")
         for _ in range(attempts):
             try:
-                w = self._sync([frame(0, "M110 N0")], None, timeout=min(self.timeout, 2.0))
+                w = self._sync([frame(0, "M110 N0")], None, timeout=min(self.timeout, 1.5))
             except (PrinterReset, NotResponding):
                 continue                # a slow boot: its banner came late; try again
             if w.resend == 1:
@@ -301,12 +303,14 @@ class Link:
         else:
             send_fence()
         backoff = min(0.25, timeout / 2)
-        next_try = self.clock() + backoff
+        started = self.clock()
+        next_try = started + backoff
         while True:
-            r = self._next(deadline=min(next_try, self._quiet_since + 3 * timeout))
+            give_up = max(started, self._heard) + 3 * timeout
+            r = self._next(deadline=min(next_try, give_up))
             if r is None:
                 now = self.clock()
-                if now >= self._quiet_since + 3 * timeout:
+                if now >= give_up:
                     self.stats.timeouts += 1
                     self._stale_fences |= mine
                     raise NotResponding("the printer stopped responding")
@@ -410,8 +414,10 @@ class Link:
                 # an ok came for it, yet the firmware never took its number: it ran
                 # unnumbered (noise turned its 'N' into 'n'); never run it again
                 self._fill(l, "its ok came but the firmware never took its number")
-        if surplus:
-            cands = [l for l in refused if not l.acked]
+        cands = [l for l in refused if not l.acked]
+        if surplus and not cands:
+            self.log.event(f"{surplus} ok(s) nothing could have caused; ignored")
+        elif surplus:
             e = w.first_error
             if (cands and cands[0].n == fw_last + 1 and e is not None
                     and e.kind in ("checksum", "no_checksum")):

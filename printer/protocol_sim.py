@@ -8,7 +8,7 @@ pyserial imports ``<package>.protocol_<scheme>`` for every package in
 
 URL parameters (all optional):
     seed, speed, baud, corrupt, drop_ok, noise, disconnect_after, halt_after,
-    runaway_after, advanced_ok (0/1), dup_tolerant (0/1), txblock (0/1),
+    runaway_after, hang_after, advanced_ok (0/1), dup_tolerant (0/1), txblock (0/1),
     boot (seconds), name (registry key: ``printer.protocol_sim.REGISTRY``).
 
 A background thread runs the firmware model (sim.py).  Two wires carry the
@@ -33,7 +33,7 @@ from .sim import Firmware, SimConfig
 REGISTRY: dict[str, Firmware] = {}
 _registry_lock = threading.Lock()
 
-_INT = {"seed", "baud", "disconnect_after", "halt_after", "runaway_after"}
+_INT = {"seed", "baud", "disconnect_after", "halt_after", "runaway_after", "hang_after"}
 _FLOAT = {"speed", "corrupt", "drop_ok", "noise", "boot"}
 _BOOL = {"advanced_ok", "dup_tolerant", "txblock"}
 

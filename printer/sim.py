@@ -18,7 +18,7 @@ with bytes that reached its RX buffer:
   temperature reports and 2 s "busy: processing" keepalives;
 * the parser of parser.cpp (case-insensitive: GCODE_CASE_INSENSITIVE is on
   in 2.1), "Unknown command" echoes, ADVANCED_OK;
-* halt, thermal runaway and disconnect faults after N lines.
+* halt, thermal runaway, silent hang and disconnect faults after N lines.
 
 Every executed command is recorded, in order, with its line number.
 """
@@ -59,6 +59,7 @@ class SimConfig:
     disconnect_after: int | None = None
     halt_after: int | None = None
     runaway_after: int | None = None
+    hang_after: int | None = None      # firmware freezes silently (a crash without a message)
     advanced_ok: bool = False
     dup_tolerant: bool = False     # newer 2.1.x: a repeat of the last 2 numbers is dropped silently
     txblock: bool = True           # AVR TX_BUFFER_SIZE 0: printing blocks, so the drain
@@ -500,6 +501,8 @@ class Firmware:
                 self._kill("Thermal Runaway, system stopped! Heater_ID: 0")
             elif c.halt_after is not None and k >= c.halt_after:
                 self._kill(None)
+            elif c.hang_after is not None and k >= c.hang_after:
+                self.halted = True           # no message, no more answers
             elif c.disconnect_after is not None and k >= c.disconnect_after:
                 self.dead = True                 # lines from now on are lost
                 self.vanish_at = self.real(s)

@@ -77,6 +77,31 @@ def test_firmware_halt_stops_the_job(job1500, capsys, fault, message, fast):
     assert fw.stats["received_after_halt"] <= (2 if fast else 1)
 
 
+def test_printer_that_stops_answering(job1500, capsys):
+    name = fresh_name()
+    t0 = time.monotonic()
+    rc = run_stream(job1500, args(sim_url(name, hang_after=300), timeout=0.2), default_baud=250000,
+                    source="job.gcode")
+    err = capsys.readouterr().err
+    assert rc == 1 and time.monotonic() - t0 < 5
+    assert err.startswith("qr3d: error: the printer stopped responding") and "Traceback" not in err
+    assert "last acknowledged line: 298 of" in err      # M110 and one M105 poll were lines 1-2
+
+
+def test_port_that_never_answers():
+    import serial
+    from printer.link import Link, NotResponding
+    port = serial.serial_for_url(sim_url(fresh_name(), boot=1000))
+    try:
+        link = Link(port, timeout=0.2)
+        t0 = time.monotonic()
+        with pytest.raises(NotResponding, match="does not answer"):
+            link.connect(boot_wait=0.2)
+        assert time.monotonic() - t0 < 4
+    finally:
+        port.close()
+
+
 def test_missing_port(job1500, capsys):
     rc = run_stream(job1500, args("/dev/ttyNOPE"), default_baud=250000, source="job.gcode")
     err = capsys.readouterr().err
