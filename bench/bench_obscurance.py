@@ -2,15 +2,21 @@
 
 Scene: a 33x33 module pattern (three finder patterns, the rest pseudo-random
 from a fixed seed), l_m = 1.2 mm, grooved to a depth D with walls sloped over
-0.1 l_m (one sample cell), on a gently curved base surface, sampled at dx = l_m/10 = 0.12 mm over
-the code plus a margin of d_max.  Points: the offset points of the paper's
-1:4:4:1 module grid whose four surrounding cells are black, with normals from
-the height field; subsampled/padded to 6000 points.
+0.1 l_m (one sample cell), on a gently curved base surface, sampled at dx =
+l_m/10 = 0.12 mm over the code plus a margin (d_max for the short d_max; one
+module, as the embedding's height field, for d_max = 1000 mm, which is
+"unbounded").  Points: the offset points of the paper's 1:4:4:1 module grid
+whose four surrounding cells are black, with normals from the height field;
+subsampled/padded to 6000 or 10000 points, 64 rays each.
 
-Prints, per (depth, d_max): time per `obscurance` call (best of 3),
-points x rays per second, cells walked and cells solved per ray, and the speed
-ratio against the brute-force reference on a subset of the same rays (and
-their agreement to 1e-9).  The machine is shared: the load average is printed.
+Prints, per (depth, d_max, points), the three tracers of the same rays in
+the same run: the compiled default (`first_hit_numba`: time per `obscurance`
+call on a fresh field, best of 3, tables included), the numpy `first_hit`
+(best of 2, tables cached; cells walked and solved per ray) and the brute
+force on a subset of the points (its time extrapolated to all rays), and
+whether numba agrees with numpy on all rays and with the brute force on the
+subset to 1e-9.  First the compile / cache-load time of the compiled kernels
+in this process.  The machine is shared: the load average is printed.
 
     /work/venv/bin/python bench/bench_obscurance.py [--quick] [--paper]
 
@@ -23,12 +29,14 @@ from __future__ import annotations
 import sys
 import time
 
+import numba
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
 from qr3d_slice.embed import obscurance as ob
-from qr3d_slice.embed.obscurance import (HeightField, first_hit_bruteforce, obscurance,
-                                         ray_distances)
+from qr3d_slice.embed import trace_numba as tn
+from qr3d_slice.embed.obscurance import (HeightField, first_hit, first_hit_bruteforce,
+                                         obscurance, ray_distances)
 
 L_M = 1.2
 N_MOD = 33
@@ -50,7 +58,7 @@ def module_pattern(n=N_MOD, seed=7):
 def scene(depth, d_max, dx=L_M / 10, n_points=6000):
     black = module_pattern()
     half = N_MOD * L_M / 2
-    margin = d_max + dx
+    margin = (d_max if d_max < 100 else L_M) + dx
     x0 = -half - margin
     nx = int(np.ceil(2 * (half + margin) / dx)) + 1
     xs = x0 + dx * np.arange(nx)
@@ -102,47 +110,62 @@ def best_of(fn, repeat):
     return best, out
 
 
+def same(a, b, tol=1e-9):
+    fin = np.isfinite(b)
+    return bool((np.isfinite(a) == fin).all() and (not fin.any() or np.abs(a[fin] - b[fin]).max() < tol))
+
+
 def main(argv):
     quick = "--quick" in argv
     n_rays = 64
-    cases = [(1.2, 3.6), (1.2, 6.0), (4.8, 6.0)]
+    cases = [(depth, d_max, n) for d_max in (3.6, 1000.0) for depth in (1.2, 4.8)
+             for n in (6000, 10000)]
     if "--paper" in argv:  # d_max at which Ob_lim = 0.14 is reachable (see the module doc)
-        cases += [(4.8, 24.0), (4.8, 48.0)]
+        cases += [(4.8, 24.0, 10000), (4.8, 48.0, 10000)]
     if quick:
-        cases = cases[:1]
+        cases = [(4.8, 1000.0, 10000)]
     print(f"obscurance benchmark: {N_MOD}x{N_MOD} code, l_m={L_M} mm, dx={L_M / 10:.2f} mm, "
-          f"n_rays={n_rays}; load average {open('/proc/loadavg').read().split()[0]}")
-    for depth, d_max in cases:
-        field, P, Nn, _ = scene(depth, d_max)
-        # warm the per-field tables (built once per field, as in the embedding)
-        t = time.perf_counter()
-        obscurance(P[:10], Nn[:10], field, n_rays=n_rays, d_max=d_max)
-        t_warm = time.perf_counter() - t
-        secs, W = best_of(lambda: obscurance(P, Nn, field, n_rays=n_rays, d_max=d_max),
-                          1 if quick else 3)
+          f"n_rays={n_rays}; numba {numba.__version__}, {numba.get_num_threads()} threads; "
+          f"load average {open('/proc/loadavg').read().split()[0]}")
+    field, P, Nn, _ = scene(1.2, 3.6, n_points=10)
+    t = time.perf_counter()
+    obscurance(P, Nn, field, n_rays=n_rays, d_max=3.6)
+    t_first = time.perf_counter() - t
+    st = tn._trace_kernel.stats
+    how = "loaded from the disk cache" if st.cache_hits else "compiled (not in the cache)"
+    print(f"first call {t_first:.2f} s: kernels {how} ({numba.threading_layer()} threads)")
+    for depth, d_max, n_points in cases:
+        field, P, Nn, _ = scene(depth, d_max, n_points=n_points)
         rays = P.shape[0] * n_rays
+
+        def fresh():  # the embedding builds a new field for every call
+            return HeightField(field.x0, field.y0, field.dx, field.heights)
+
+        t_nb, W = best_of(lambda: obscurance(P, Nn, fresh(), n_rays=n_rays, d_max=d_max),
+                          1 if quick else 3)
+        d_nb = ray_distances(P, Nn, field, n_rays=n_rays, d_max=d_max)
+        # numpy (tables warmed: built once per field)
+        ray_distances(P[:10], Nn[:10], field, n_rays=n_rays, d_max=d_max, tracer=first_hit)
+        t_np, d_np = best_of(lambda: ray_distances(P, Nn, field, n_rays=n_rays, d_max=d_max,
+                                                   tracer=first_hit), 1 if quick else 2)
         ob._STATS = dict(iters=0, steps=0, cand=0)
-        d_all = ray_distances(P, Nn, field, n_rays=n_rays, d_max=d_max)
-        st, ob._STATS = ob._STATS, None
+        ray_distances(P, Nn, field, n_rays=n_rays, d_max=d_max, tracer=first_hit)
+        stats, ob._STATS = ob._STATS, None
         # brute force on a subset of points, the same rays
-        sub = np.random.default_rng(0).choice(P.shape[0], 8 if quick else 30, replace=False)
+        n_sub = 4 if (quick or d_max > 100) else 20
+        sub = np.random.default_rng(0).choice(P.shape[0], n_sub, replace=False)
         t = time.perf_counter()
         d_bf = ray_distances(P[sub], Nn[sub], field, n_rays=n_rays, d_max=d_max,
                              tracer=first_hit_bruteforce)
-        t_bf = time.perf_counter() - t
-        d_sub = d_all[sub]
-        fin = np.isfinite(d_bf)
-        agree = bool((np.isfinite(d_sub) == fin).all()
-                     and (not fin.any() or np.abs(d_bf[fin] - d_sub[fin]).max() < 1e-9))
-        per_ray_bf, per_ray = t_bf / d_bf.size, secs / rays
-        print(f"depth {depth:.1f} mm, d_max {d_max:4.1f} mm, grid {field.shape[0]}x{field.shape[1]}: "
-              f"{P.shape[0]} pts x {n_rays} rays in {secs * 1e3:.0f} ms "
-              f"= {rays / secs / 1e6:.2f} M rays/s (tables {t_warm * 1e3:.0f} ms); "
-              f"cells/ray {st['steps'] / rays:.1f}, solved/ray {st['cand'] / rays:.1f}, "
-              f"hits {np.isfinite(d_all).mean():.2f}; W mean {W.mean():.3f}, "
-              f"W < 0.14: {(W < 0.14).mean():.0%}")
-        print(f"    brute force: {d_bf.size} rays in {t_bf:.2f} s = {1 / per_ray_bf / 1e3:.1f} k rays/s;"
-              f" DDA is {per_ray_bf / per_ray:.0f}x faster per ray; equal to 1e-9: {agree}")
+        t_bf = (time.perf_counter() - t) * rays / d_bf.size
+        print(f"depth {depth:.1f} mm, d_max {d_max:6.1f} mm, grid {field.shape[0]}x{field.shape[1]}, "
+              f"{P.shape[0]} pts x {n_rays} rays: hits {np.isfinite(d_nb).mean():.2f}, "
+              f"W mean {W.mean():.3f}, W < 0.14: {(W < 0.14).mean():.0%}")
+        print(f"    numba {t_nb * 1e3:6.0f} ms = {rays / t_nb / 1e6:5.2f} M rays/s | "
+              f"numpy {t_np * 1e3:6.0f} ms ({t_np / t_nb:4.1f}x; cells/ray "
+              f"{stats['steps'] / rays:.1f}, solved/ray {stats['cand'] / rays:.1f}) | "
+              f"brute force ~{t_bf:6.1f} s ({t_bf / t_nb:.0f}x, {d_bf.size} rays) | "
+              f"numba = numpy: {same(d_nb, d_np)}, = brute force: {same(d_nb[sub], d_bf)}")
 
 
 if __name__ == "__main__":

@@ -81,9 +81,10 @@ cut where it rises above the highest sample it can still reach (a rising ray
 above everything in reach can no longer enter the material), the reach being
 a window of maxima (a max-pyramid over radii 2^k - 1) centred on the middle
 of the ray's remaining xy segment, refined three times as the cut shortens
-the segment.  Everything is vectorised over all N x n_rays rays at once: each
-DDA step is one round of numpy operations over the still-active rays, which
-are compacted as they finish; candidate cells are collected and solved in
+the segment.  The compiled default (`first_hit_numba`) walks each ray in its
+own loop.  In `first_hit` everything is vectorised over all N x n_rays rays:
+each DDA step is one round of numpy operations over the still-active rays,
+which are compacted as they finish; candidate cells are collected and solved in
 batches every couple of steps (a ray may walk one cell past its hit; the
 minimum over its solved cells is still its first hit).  Rays are walked in
 chunks that fit the cache; the last few walking rays of each chunk are walked
@@ -103,8 +104,20 @@ d_max = 3.6 mm) the 64-ray estimate is within 0.005 of W (1024 rays: 0.002,
 groove deeper, and 64 rays resolve that decision at a fraction of the cost of
 more.  Increase it for pictures of the obscurance map.
 
-`first_hit_bruteforce` and `obscurance_bruteforce` are the references for the
-tests and the benchmark: every ray against every cell, no traversal.
+Three implementations
+---------------------
+* `first_hit_numba` (module `trace_numba`, the default of `ray_distances`
+  and `obscurance`): the algorithm above compiled with numba as one loop per
+  ray, rays in parallel over the cores.  A ray stops at its first hit, and a
+  rising ray re-does its reach bound as it walks.  5-10x faster than numpy
+  (bench/bench_obscurance.py): the embedding calls W several times on ~10^4
+  points x 64 rays with an unbounded d_max, and each call must take well
+  under 0.15 s.
+* `first_hit`: the same algorithm vectorised in numpy over all rays (below):
+  the second implementation, kept as the numba tracer's cross-check and as
+  the description of the walk in array form (``tracer=first_hit``).
+* `first_hit_bruteforce` and `obscurance_bruteforce`: the references for the
+  tests and the benchmark, every ray against every cell, no traversal.
 """
 
 from __future__ import annotations
@@ -115,11 +128,13 @@ from functools import cached_property
 import numpy as np
 
 from .halton import cosine_hemisphere, orthonormal_frames
+from .trace_numba import first_hit_numba, trace_frames
 
 __all__ = [
     "HeightField",
     "rho",
     "first_hit",
+    "first_hit_numba",
     "first_hit_bruteforce",
     "ray_distances",
     "obscurance",
@@ -286,24 +301,31 @@ def _check_rays(points, normals):
     return p, n / length[:, None]
 
 
-def _halton_rays(points, normals, n_rays, offset):
-    """The rays of eq. (4): origins and directions as six flat (N*n_rays,) arrays.
-
-    Ray k of point i is entry i*n_rays + k; the directions are those of
-    `halton.hemisphere_directions`, built component by component.
-    """
+def _halton_frames(points, normals, n_rays, offset):
+    """The rays of eq. (4) as origins (N, 3), frames t, b, n (N, 3) each and
+    the local cosine-weighted Halton pattern (n_rays, 3)."""
     if int(n_rays) != n_rays or n_rays < 1:
         raise ValueError(f"n_rays must be a positive integer, got {n_rays!r}")
     if not (np.isfinite(offset) and offset >= 0):
         raise ValueError(f"offset must be finite and >= 0, got {offset!r}")
-    n_rays = int(n_rays)
     p, n = _check_rays(points, normals)
-    lx, ly, lz = cosine_hemisphere(n_rays).T
     t, b, n = orthonormal_frames(n)
+    return p + offset * n, t, b, n, cosine_hemisphere(int(n_rays))
+
+
+def _halton_rays(points, normals, n_rays, offset):
+    """The rays of eq. (4): origins and directions as six flat (N*n_rays,) arrays.
+
+    Ray k of point i is entry i*n_rays + k; the directions are those of
+    `halton.hemisphere_directions`, built component by component (the
+    compiled default builds the same, to the bit, inside its loop).
+    """
+    o, t, b, n, loc = _halton_frames(points, normals, n_rays, offset)
+    lx, ly, lz = loc.T
     dirs = [(lx * t[:, k:k + 1] + ly * b[:, k:k + 1] + lz * n[:, k:k + 1]).ravel()
             for k in range(3)]
-    orgs = [np.repeat(p[:, k] + offset * n[:, k], n_rays) for k in range(3)]
-    return orgs, dirs, p.shape[0], n_rays
+    orgs = [np.repeat(o[:, k], loc.shape[0]) for k in range(3)]
+    return orgs, dirs, o.shape[0], loc.shape[0]
 
 
 def ray_distances(points, normals, field: HeightField, *, n_rays: int = 64,
@@ -311,13 +333,18 @@ def ray_distances(points, normals, field: HeightField, *, n_rays: int = 64,
     """Distances to the first hit of the n_rays Halton rays of each point: (N, n_rays).
 
     Rays start at P + offset n; a ray with no hit within d_max gets inf.
-    ``tracer`` (default `first_hit`) is called as tracer(field, origins,
-    dirs, d_max) with (M, 3) arrays.
+    ``tracer`` (default: the compiled `first_hit_numba`) is called as
+    tracer(field, origins, dirs, d_max) with (M, 3) arrays; `first_hit` and
+    `first_hit_bruteforce` are the others.
     """
     if not (np.isfinite(d_max) and d_max > 0):
         raise ValueError(f"d_max must be positive and finite, got {d_max!r}")
+    if tracer is None or tracer is first_hit_numba:
+        # the rays are built inside the compiled loop, from the frames
+        return trace_frames(field, *_halton_frames(points, normals, n_rays, offset),
+                            float(d_max))
     orgs, dirs, n_pts, n_rays = _halton_rays(points, normals, n_rays, offset)
-    if tracer is None:
+    if tracer is first_hit:
         d = _trace(field, *orgs, *dirs, float(d_max))
     else:
         d = tracer(field, np.stack(orgs, axis=1), np.stack(dirs, axis=1), d_max)
@@ -365,7 +392,8 @@ def first_hit(field: HeightField, origins, dirs, t_max: float) -> np.ndarray:
 
     Rays o + t d, (M, 3) each (d unit for t to be a distance).  Amanatides-Woo
     2-D DDA over the cells with the exact bilinear test per cell; see the
-    module docstring.
+    module docstring.  The numpy implementation; `first_hit_numba` is the
+    same compiled (and the default of `ray_distances`).
     """
     o, d = _check_trace_args(origins, dirs, t_max)
     cols = [np.ascontiguousarray(a[:, k]) for a in (o, d) for k in range(3)]
@@ -637,8 +665,9 @@ def first_hit_bruteforce(field: HeightField, origins, dirs, t_max: float) -> np.
             lo = np.zeros(xa.shape)
             up = np.full(xa.shape, t_max)
             for oc, vc, c0 in ((ox, vx, xa), (oy, vy, ya)):
-                if vc == 0.0:
-                    up = np.where((oc >= c0) & (oc <= c0 + dx), up, -np.inf)
+                if vc == 0.0:  # (with tol: a ray on a grid line meets both sides,
+                    # though c0 + dx of one cell and c0 of the next round apart)
+                    up = np.where((oc >= c0 - tol) & (oc <= c0 + dx + tol), up, -np.inf)
                 else:
                     ta, tb = (c0 - oc) / vc, (c0 + dx - oc) / vc
                     lo = np.maximum(lo, np.minimum(ta, tb))
