@@ -271,7 +271,7 @@ class Link:
 
     # ============================================================== syncing
     def _sync(self, pre: list[str], expect: int | None, timeout: float,
-              first_error: LineError | None = None) -> _Window:
+              first_error: LineError | None = None, give_up: float | None = None) -> _Window:
         """Learn the firmware's position and collect every pending answer.
 
         ``expect``: the number a Resend already asked for, or None when the
@@ -282,9 +282,10 @@ class Link:
         behind the probe, would be drained with it.  Probes and fences lost
         anyway (drained by another refused line, merged into a line whose
         newline noise destroyed) are sent again after a short back-off; extra
-        copies are harmless.  Raises NotResponding after 3 x ``timeout``
-        seconds without a single meaningful line.
+        copies are harmless.  Raises NotResponding after ``give_up`` seconds
+        (default 3 x ``timeout``) without a single meaningful line.
         """
+        give_up = 3 * timeout if give_up is None else give_up
         for text in pre:
             self._write(text)
         w = _Window(resend=expect, first_error=first_error)
@@ -306,11 +307,11 @@ class Link:
         started = self.clock()
         next_try = started + backoff
         while True:
-            give_up = max(started, self._heard) + 3 * timeout
-            r = self._next(deadline=min(next_try, give_up))
+            give_up_at = max(started, self._heard) + give_up
+            r = self._next(deadline=min(next_try, give_up_at))
             if r is None:
                 now = self.clock()
-                if now >= give_up:
+                if now >= give_up_at:
                     self.stats.timeouts += 1
                     self._stale_fences |= mine
                     raise NotResponding("the printer stopped responding")
@@ -374,7 +375,8 @@ class Link:
         self.stats.recoveries += count
         self.log.event(f"recovery ({reason}); in flight: {[l.n for l in self.inflight]}")
         try:
-            w = self._sync([], expect, timeout=self.timeout,
+            # a 2 s floor: a loaded host machine must not end a job for a hiccup
+            w = self._sync([], expect, timeout=self.timeout, give_up=max(3 * self.timeout, 2.0),
                            first_error=self._last_error if expect is not None else None)
         except NotResponding:
             raise NotResponding(f"the printer stopped responding ({reason})") from None

@@ -34,7 +34,7 @@ def executed_texts(fw):
             if e.known and e.text not in HOST_LINES and not e.text.startswith("M110")]
 
 
-def stream(url, lines, *, fast=False, timeout=0.2, start=0, **kw):
+def stream(url, lines, *, fast=False, timeout=0.1, start=0, **kw):
     port = serial.serial_for_url(url)
     try:
         link = Link(port, fast=fast, timeout=timeout, **kw)

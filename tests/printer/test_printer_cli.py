@@ -165,3 +165,17 @@ def test_log_file_keeps_both_directions(tmp_path, capsys):
     assert re.search(stamp + r"< ok", text)
     assert re.search(stamp + r"< \S*start", text)
     assert re.search(stamp + r"# ", text)
+
+
+@pytest.mark.parametrize("code,text,expected", [
+    (16, "[Errno 16] could not open port /dev/ttyACM0: [Errno 16] Device or resource busy", "the port is busy"),
+    (None, "Could not exclusively lock port /dev/ttyACM0: [Errno 11] Resource temporarily unavailable",
+     "the port is busy"),
+    (13, "[Errno 13] could not open port /dev/ttyACM0: [Errno 13] Permission denied", "dialout"),
+    (2, "[Errno 2] could not open port /dev/ttyACM0: [Errno 2] No such file or directory", "no such port"),
+])
+def test_open_errors_are_explained(code, text, expected):
+    import serial
+    e = serial.SerialException(code, text) if code else serial.SerialException(text)
+    msg = cli.describe_open_error("/dev/ttyACM0", e)
+    assert msg.startswith("cannot open /dev/ttyACM0: ") and expected in msg

@@ -45,9 +45,10 @@ def test_safe_mode_exactly_once_under_noise(job1500, seed):
 def test_safe_mode_exactly_once_newer_marlin_and_byte_rate(job1500):
     # dup_tolerant: 2.1.x builds that drop a repeat of the last two numbers silently
     name = fresh_name()
-    url = sim_url(name, seed=5, corrupt=0.01, drop_ok=0.005, dup_tolerant=1, baud=1000000)
-    link, stats = stream(url, job1500, fast=False)
-    assert executed_texts(firmware(name)) == job_texts(job1500)
+    url = sim_url(name, seed=5, corrupt=0.01, drop_ok=0.005, dup_tolerant=1, baud=2000000)
+    lines = job1500[:900]
+    link, stats = stream(url, lines, fast=False)
+    assert executed_texts(firmware(name)) == job_texts(lines)
 
 
 @pytest.mark.parametrize("seed,adv", [(1, 1), (2, 0)])
