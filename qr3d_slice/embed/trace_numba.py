@@ -65,14 +65,34 @@ _BIG = 1e300      # "never" for a crossing parameter on an axis the ray does not
 _EPS = 1e-10      # tolerance of a root at the ends of its cell interval (as in first_hit)
 _SLACK = 1e-12    # relative slack of the "gets below the cell's highest corner" test
 
-_JIT = dict(cache=True, fastmath=False, error_model="numpy", nogil=True)
+
+
+def _njit(**options):
+    """numba.njit(cache=True, fastmath=False, error_model="numpy", **options).
+
+    numba picks the cache directory when the function is decorated (at
+    import): NUMBA_CACHE_DIR, else __pycache__ beside this file, else its
+    user-wide cache directory, silently taking the next one that is
+    writable; with none it raises.  Then the kernels are compiled in every
+    process instead (seconds, not a failure).
+    """
+    options = dict(fastmath=False, error_model="numpy", **options)
+
+    def decorate(func):
+        try:
+            return numba.njit(cache=True, **options)(func)
+        except RuntimeError:  # "cannot cache function ...: no locator available"
+            return numba.njit(cache=False, **options)(func)
+
+    return decorate
+
 
 
 # --------------------------------------------------------------------------
 # per-field tables
 # --------------------------------------------------------------------------
 
-@numba.njit(**_JIT)
+@_njit(nogil=True)
 def _build_tables(h):
     """coef (nxc, nyc, 4) = (h00, e, f, g), ctest (nxc, nyc), levels (K+1, nxc, nyc).
 
@@ -144,7 +164,7 @@ def field_tables(field):
 # one ray
 # --------------------------------------------------------------------------
 
-@numba.njit(inline="always", **_JIT)
+@_njit(inline="always", nogil=True)
 def _reach_bound(levels, nxc, nyc, ogx, ogy, gdx, gdy, ta, tb):
     """Highest cell maximum within reach of the ray's xy segment [ta, tb]."""
     xa = ogx + ta * gdx
@@ -161,7 +181,7 @@ def _reach_bound(levels, nxc, nyc, ogx, ogy, gdx, gdy, ta, tb):
     return levels[k, int(cx), int(cy)]
 
 
-@numba.njit(inline="always", **_JIT)
+@_njit(inline="always", nogil=True)
 def _solve_cell(coef, ix, iy, ogx, ogy, oz, gdx, gdy, dz, tin, tout):
     """t of the entering root of cell (ix, iy) on [tin, tout], or inf (as `_solve_cells`)."""
     u0 = ogx + tin * gdx - ix  # local coordinates of the entry point
@@ -193,7 +213,7 @@ def _solve_cell(coef, ix, iy, ogx, ogy, oz, gdx, gdy, dz, tin, tout):
     return np.inf
 
 
-@numba.njit(**_JIT)
+@_njit(nogil=True)
 def _ray(coef, ctest, levels, ogx, ogy, oz, gdx, gdy, dz, t_max):
     """First entering hit of one ray, in grid units in xy (world units in z, t)."""
     nxc, nyc = ctest.shape
@@ -282,7 +302,7 @@ def _ray(coef, ctest, levels, ogx, ogy, oz, gdx, gdy, dz, t_max):
                     return np.inf
 
 
-@numba.njit(parallel=True, cache=True, fastmath=False, error_model="numpy")
+@_njit(parallel=True)  # = numba.njit(parallel=True, cache=True, fastmath=False, ...)
 def _trace_kernel(coef, ctest, levels, x0, y0, dx, org, tt, bb, nn, loc, t_max, out):
     """out[i, j] = first hit of the ray org[i] + t dir, dir = (loc[j] in the frame tt, bb, nn [i]).
 

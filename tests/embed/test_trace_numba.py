@@ -6,6 +6,9 @@ NaN holes and grooved code patches; the same Halton rays to the bit; one
 compiled signature, cached on disk."""
 
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -253,3 +256,22 @@ def test_numpy_tracer_is_still_available_and_chosen_explicitly(monkeypatch):
     assert not calls
     ray_distances(P, UP, f, d_max=3.6, tracer=first_hit)
     assert calls
+
+
+def test_no_writable_cache_directory_compiles_instead():
+    # with no cache directory numba cannot cache at all (it raises when the
+    # function is decorated): the module then compiles in every process
+    code = ("import numpy as np\n"
+            "from qr3d_slice.embed import trace_numba as tn\n"
+            "from qr3d_slice.embed.obscurance import HeightField, first_hit_numba\n"
+            "f = HeightField(0, 0, 0.1, np.zeros((12, 12)))\n"
+            "t = first_hit_numba(f, [[0.2, 0.2, 0.5]], [[0.6, 0.0, -0.8]], 2.0)\n"
+            "print(type(tn._trace_kernel._cache).__name__, repr(float(t[0])))\n")
+    env = dict(os.environ, NUMBA_CACHE_LOCATOR_CLASSES="ZipCacheLocator")
+    env.pop("NUMBA_CACHE_DIR", None)
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    kind, t = out.stdout.split()
+    assert kind == "NullCache" and float(t) == pytest.approx(0.625, abs=1e-12)
