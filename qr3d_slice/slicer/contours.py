@@ -1,23 +1,27 @@
 """Contours z(u, v) = h of B-spline patches, for many planes at once.
 
-Per patch, plane-independent work is done once (`SliceGrid`):
+Per patch, plane-independent work is done once (`make_grid` -> SliceGrid):
 
 * a parameter grid aligned to the knots: every knot is a grid line, every
   span gets at least `min_per_span` intervals (more where the surface bends,
-  by tessellate.adaptive_params at a coarse tolerance), and the outer sides
-  of a slab are refined so that their chords are within chord_tol of the
-  boundary curve (the wall's section is that curve);
-* z on the grid and at the cell centres (for saddles), x, y on the grid;
+  by tessellate.adaptive_params at the grid tolerance), the outer sides of a
+  slab are refined so that their chords are within chord_tol of the boundary
+  curve (the wall's section is that curve), and the critical points of z
+  (peaks, pits, saddles, extrema along the sides) that the grid would
+  misrepresent by more than half the chord tolerance become grid lines, so
+  no small cap or hole of a plane falls between the nodes;
+* z and x, y on the grid, z at the cell centres (for saddles);
 * the homogeneous control values of every grid line and of its cross
-  derivative, so that the surface along a grid line is a 1-D B-spline:
-  crossing points are exact 1-D roots and come with r_u and r_v.
+  derivative, and per grid interval the matrix to a local power basis, so
+  that the surface along a grid edge is one polynomial (a rational one for
+  NURBS): crossing points are exact 1-D roots and come with r_u and r_v.
 
 Per batch of planes (`patch_contours`), all vectorised over (edge, plane)
 and (cell, plane) pairs:
 
 * crossings: a grid edge crosses plane h where exactly one end has z > h;
-  the root of w(t) (z(t) - h) (a polynomial on the span, also for NURBS) is
-  found by Newton safeguarded with bisection, to |z - h| <= 1e-12 mm;
+  the root of w(t) (z(t) - h) (a polynomial, also for NURBS) is found by
+  Newton safeguarded with bisection, to |z - h| <= 1e-12 mm;
 * marching squares: a cell's corners above h (bits 0..3, counter-clockwise
   from (i, j)) pick one or two segments, each running from the edge where
   the corners turn from above to below (counter-clockwise) to the edge
@@ -31,8 +35,8 @@ and (cell, plane) pairs:
   counter-clockwise, joins the contour pieces that end on the boundary.
 
 The result is a directed graph (each node one successor) of crossing nodes
-and wall nodes; loops.py links the pieces of all patches and orders them,
-and `refine` adds points until every chord is within chord_tol.
+and wall nodes; section.py links the pieces of all patches (loops.py),
+orders them and refines their chords with `chord_ok` / `arc_midpoints`.
 """
 
 from __future__ import annotations

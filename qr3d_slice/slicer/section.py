@@ -3,10 +3,21 @@
 Each plane is intersected with the B-spline surfaces themselves, not with a
 tessellation: contours z(u, v) = h in every patch's parameter domain
 (contours.py), pieces chained into loops (loops.py), loops into shapely
-polygons with holes.  Every vertex lies on its surface and plane to
-|z - h| <= 1e-12 mm (and on the wall's boundary curve for a slab), and
-every chord is within chord_tol (the profile's chord_tol_mm, 1 um by
-default) of the true section curve.
+polygons with holes (counter-clockwise outer loops, clockwise holes).
+
+Accuracy.  Every vertex lies on its surface and plane (|z - h| <= 1e-9 mm,
+typically 1e-12), a wall vertex of a slab on the boundary curve, and every
+chord is within chord_tol (the profile's chord_tol_mm, 1 um by default) of
+the true section curve: chords are halved, with the new point on the curve,
+until the end tangents say so (contours.chord_ok, accepted at 0.95 x
+chord_tol).  The one exception is documented where it is made: where a
+marching cell holds two branches of a contour that pass closer than the
+grid resolves (a ridge or valley between them lower than chord_tol, as on
+the nearly flat floor of a groove), a chord that joins the branches is kept
+if it lies within chord_tol of the surface *vertically*; the section is then
+that of a surface within chord_tol of the true one.  Anything worse refines
+the grid there and slices the plane again, and what still fails is a
+SectionWarning, never silent.
 
 Planes exactly at a flat part of the surface (the top of a plateau, the
 floor of a groove, the puck's top cap) would give degenerate contours, so
@@ -16,8 +27,10 @@ section is the limit from below: the solid with its top faces).  1e-9 mm is
 a thousand times below the chord tolerance.
 
 `Slicer(spec)` does the plane-independent work once (grids, z values,
-grid-line coefficients); `sections(spec, zs)` slices all planes in batches,
-each batch vectorised across patches' grids and planes.
+grid-line coefficients, critical points); `Slicer.sections(zs)` slices all
+planes in batches, each batch vectorised across the patches' grids and the
+planes.  `section` / `sections` are one-shot conveniences (they build a
+Slicer each call: reuse a Slicer for many calls).
 """
 
 from __future__ import annotations
@@ -31,8 +44,8 @@ from shapely.geometry import MultiPolygon
 
 from ..errors import QR3DError
 from ..solid import SolidSpec
-from .contours import (CONTOUR, WALL, PatchGraph, SliceGrid, arc_midpoints, chord_height_error,
-                       chord_ok, make_grid, patch_contours, with_lines)
+from .contours import (CONTOUR, SliceGrid, arc_midpoints, chord_height_error, chord_ok,
+                       make_grid, patch_contours, with_lines)
 from .loops import LINK, SectionWarning, link_terminals, order_loops, rings_to_polygons
 
 EPS_H = 1e-9            # planes are moved down by this much (mm): see the module docstring
@@ -365,16 +378,30 @@ def _spec(spec_or_part) -> SolidSpec:
     return SolidSpec.from_part(spec_or_part)
 
 
-def sections(spec: SolidSpec, zs, chord_tol: float = DEFAULT_CHORD_TOL) -> list[MultiPolygon]:
+def _tol(spec_or_part, chord_tol: float | None) -> float:
+    if chord_tol is not None:
+        return float(chord_tol)
+    profile = getattr(spec_or_part, "profile", None)
+    tol = getattr(getattr(profile, "process", None), "chord_tol_mm", None)
+    return float(tol) if tol else DEFAULT_CHORD_TOL
+
+
+def slicer_for(spec_or_part, chord_tol: float | None = None) -> Slicer:
+    """A Slicer for a SolidSpec or a part.Part (chord_tol: the part's profile
+    process.chord_tol_mm unless given; 0.001 mm for a bare spec)."""
+    return Slicer(_spec(spec_or_part), _tol(spec_or_part, chord_tol))
+
+
+def sections(spec, zs, chord_tol: float | None = None) -> list[MultiPolygon]:
     """The solid's sections with the planes z = zs (any order): MultiPolygons."""
-    return Slicer(_spec(spec), chord_tol).sections(zs)
+    return slicer_for(spec, chord_tol).sections(zs)
 
 
-def section(spec: SolidSpec, z: float, chord_tol: float = DEFAULT_CHORD_TOL) -> MultiPolygon:
+def section(spec, z: float, chord_tol: float | None = None) -> MultiPolygon:
     """The solid's section with the plane z (a shapely MultiPolygon)."""
     return sections(spec, [z], chord_tol)[0]
 
 
-def section_contours(spec: SolidSpec, zs, chord_tol: float = DEFAULT_CHORD_TOL) -> list[LayerContours]:
+def section_contours(spec, zs, chord_tol: float | None = None) -> list[LayerContours]:
     """The oriented loops (with parameters per vertex) of each plane."""
-    return Slicer(_spec(spec), chord_tol).contours(zs)
+    return slicer_for(spec, chord_tol).contours(zs)

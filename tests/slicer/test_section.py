@@ -259,3 +259,26 @@ def test_wave_slices_fast():
     dt = time.perf_counter() - t
     assert len(polys) >= 100
     assert dt < 10.0          # about 0.3 s here; generous for loaded CI machines
+
+
+def test_grooved_composite_slices_without_warnings():
+    spec = SolidSpec.slab(wave_five_patches(qr=True, n_modules=9), 0.0)
+    sl = Slicer(spec)
+    zs = np.arange(0.07, sl.zmax, 0.14)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        polys = sl.sections(zs)
+    assert all(p.is_valid for p in polys)
+    assert max(sum(len(g.interiors) for g in p.geoms) for p in polys) >= 5
+    assert sl.unrefined == 0
+
+
+def test_chord_tolerance_from_the_part_profile():
+    from pathlib import Path
+    from qr3d_slice.part import read_part
+    from qr3d_slice.slicer.section import slicer_for
+    part = read_part(Path(__file__).resolve().parents[2] / "examples" / "tablet.json")
+    sl = slicer_for(part)
+    assert sl.chord_tol == part.profile.process.chord_tol_mm
+    mp = sl.section(5.0)
+    assert mp.is_valid and len(mp.geoms) == 1
