@@ -220,10 +220,22 @@ class Edge:
         return self.surf.evaluate(u, v)
 
     def project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(distance, t): nearest point of this curve (clamped to its range)."""
+        """(distance, t): nearest point of this curve (clamped to its range).
+
+        Newton from the three nearest samples, the best result kept: on a
+        closed edge (a rim whose ends meet) the nearest sample may be the
+        wrong end."""
         pts = np.atleast_2d(pts)
-        _, idx = self.tree.query(pts)
-        t = self.ts[idx].copy()
+        k = min(3, len(self.ts))
+        _, idx = self.tree.query(pts, k=k)
+        idx = idx.reshape(len(pts), k)
+        d, t = self._newton(np.repeat(pts, k, axis=0), self.ts[idx.ravel()].copy())
+        d, t = d.reshape(-1, k), t.reshape(-1, k)
+        best = np.argmin(d, axis=1)
+        rows = np.arange(len(pts))
+        return d[rows, best], t[rows, best]
+
+    def _newton(self, pts: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = side_range(self.surf, self.side)
         span = hi - lo
         act = np.arange(len(t))

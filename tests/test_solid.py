@@ -151,3 +151,29 @@ def test_slab_from_part_objects():
     solid = build_solid(spec, 0.02)
     vol, area = exact_volume(spec)
     assert abs(solid.volume - vol) <= 0.02 * area
+
+
+def puck_composite() -> SolidSpec:
+    """The puck with composite surfaces: T-junctions on a closed solid (a
+    coarse rim meets fine patch edges) and a closed rim edge."""
+    surfs, _ = example("puck")
+    halves = surfs["side"].split(v=[0.5])[0]
+    fine = halves[1].insert_knots([], np.linspace(0.5, 1, 23)[1:-1])
+    top = surfs["top"].split(u=[0.5])
+    top_patches = [top[0][0], top[1][0].insert_knots(np.linspace(0.5, 1, 9)[1:-1], [])]
+    return SolidSpec.closed({"top": top_patches, "side": [halves[0], fine],
+                             "bottom": surfs["bottom"]})
+
+
+def test_closed_composite_with_t_junctions():
+    spec = puck_composite()
+    solid = build_solid(spec, 0.01)
+    _watertight(solid)
+    vol, area = exact_volume(spec)
+    assert abs(solid.volume - vol) <= 0.01 * area
+    from qr3d_slice.slicer.section import sections
+    a = sections(spec, [0.5, 7.0, 15.0])
+    b = sections(example_spec("puck"), [0.5, 7.0, 15.0])
+    for x, y in zip(a, b):
+        assert x.is_valid and len(x.geoms) == 1
+        assert x.symmetric_difference(y).area <= 1e-3 * x.length
