@@ -53,24 +53,30 @@ def sample_params(surf: BSplineSurface, per_span: int = 6) -> tuple[np.ndarray, 
     return one(surf.knots_u, p), one(surf.knots_v, q)
 
 
-def _start(surf: BSplineSurface, keys: np.ndarray, project=None, per_span: int = 6,
-           nth: int = 0):
-    """Nearest sample of a knot-aligned grid, as a Newton start.
+def _start(surf: BSplineSurface, keys: np.ndarray, plane: np.ndarray | None = None,
+           per_span: int = 6, nth: int = 0):
+    """Nearest sample of a knot-aligned grid, as a Newton start (the nth
+    nearest with nth > 0); with `plane` (3x2) nearest as seen in that plane.
 
     Samples where r_u x r_v vanishes (poles) are left out: Newton cannot
     leave a point where one tangent is zero, and a pole's neighbour in the
-    grid is as near.
+    grid is as near.  The grid and its KD-tree are kept on the surface: an
+    embedding projects onto the same surface many times.
     """
-    us, vs = sample_params(surf, per_span)
-    d = surf.grid_derivatives(us, vs, order=1)
-    grid = d[:, :, 0, 0].reshape(-1, 3)
-    area = np.linalg.norm(np.cross(d[:, :, 1, 0], d[:, :, 0, 1]), axis=2).ravel()
-    keep = np.flatnonzero(area > 1e-9 * surf.scale ** 2)
-    if keep.size == 0:
-        keep = np.arange(grid.shape[0])
-    if project is not None:
-        grid = project(grid)
-    _, idx = cKDTree(grid[keep]).query(keys, k=nth + 1)
+    key = ("start", per_span, None if plane is None else plane.tobytes())
+    if key not in surf._cache:
+        us, vs = sample_params(surf, per_span)
+        d = surf.grid_derivatives(us, vs, order=1)
+        grid = d[:, :, 0, 0].reshape(-1, 3)
+        area = np.linalg.norm(np.cross(d[:, :, 1, 0], d[:, :, 0, 1]), axis=2).ravel()
+        keep = np.flatnonzero(area > 1e-9 * surf.scale ** 2)
+        if keep.size == 0:
+            keep = np.arange(grid.shape[0])
+        if plane is not None:
+            grid = grid @ plane
+        surf._cache[key] = (us, vs, keep, cKDTree(grid[keep]))
+    us, vs, keep, tree = surf._cache[key]
+    _, idx = tree.query(keys, k=nth + 1)
     if nth:
         idx = idx[:, nth]
     iu, iv = np.divmod(keep[idx], len(vs))
@@ -145,7 +151,7 @@ def _solve_masked(h: np.ndarray, g: np.ndarray, frozen: np.ndarray) -> np.ndarra
 
 
 def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-10,
-                  max_iter: int = 40, strict: bool = True) -> AlongResult:
+                  max_iter: int = 40, strict: bool = True, retry: bool = True) -> AlongResult:
     """Solve r(u, v) = Gamma_i - t_i k for every Gamma_i (the paper's eq. 1).
 
     Newton on the 3x3 system [r_u  r_v  k] (du, dv, dt) = -(r - Gamma + t k),
@@ -154,7 +160,8 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
     across a seam walks off the domain).  Raises ProjectionError naming the
     points whose line misses the surface (the converged parameter would lie
     outside the domain) or do not converge; with strict=False those points
-    get NaN instead.
+    get NaN instead; retry=False skips the retries (for points expected to
+    miss, such as samples beyond a patch).
     """
     gamma = np.atleast_2d(np.asarray(gamma, dtype=float))
     k = np.asarray(k, dtype=float)
@@ -165,18 +172,17 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(k, e1)
     plane = np.column_stack([e1, e2])
-    view = lambda x: x @ plane
     if uv0 is None:
-        uv = _start(surf, gamma @ plane, project=view)
+        uv = _start(surf, gamma @ plane, plane)
     else:
         uv = np.array(uv0, dtype=float).reshape(-1, 2).copy()
     uv, t, failed = _newton_along(surf, gamma, k, uv, tol, max_iter)
-    for nth in range(1 if uv0 is not None else 2, 4):
+    for nth in range(1 if uv0 is not None else 2, 4 if retry else 0):
         if not failed.any():
             break
         idx = np.flatnonzero(failed)
         uv_r, t_r, f_r = _newton_along(surf, gamma[idx], k, _start(
-            surf, gamma[idx] @ plane, project=view, nth=nth - 1), tol, max_iter)
+            surf, gamma[idx] @ plane, plane, nth=nth - 1), tol, max_iter)
         ok = ~f_r
         uv[idx[ok]], t[idx[ok]], failed[idx[ok]] = uv_r[ok], t_r[ok], False
     p = surf.evaluate(uv[:, 0], uv[:, 1])

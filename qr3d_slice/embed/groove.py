@@ -201,12 +201,14 @@ def _field_samples(surf, frame, grid, mid, ck, lm):
     (u0, u1), (v0, v1) = mid.domain
     start = ck.params_of(gx, gy)
     start = np.column_stack([np.clip(start[:, 0], u0, u1), np.clip(start[:, 1], v0, v1)])
-    on_mid = project_along(mid, world, frame.k, start, strict=False)
+    on_mid = project_along(mid, world, frame.k, start, strict=False, retry=False)
     ok = np.isfinite(on_mid.t)
     heights[ok] = frame.to_local(on_mid.point[ok])[:, 2]
     rest = ~ok
     if rest.any():
-        on_surf = project_along(surf, world[rest], frame.k, strict=False)
+        on_surf = project_along(surf, world[rest], frame.k, np.clip(
+            start[rest], [surf.domain[0][0], surf.domain[1][0]], [surf.domain[0][1], surf.domain[1][1]]),
+            strict=False)
         good = np.isfinite(on_surf.t)
         idx = np.flatnonzero(rest)[good]
         heights[idx] = frame.to_local(on_surf.point[good])[:, 2]
