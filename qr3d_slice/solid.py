@@ -366,7 +366,7 @@ class Solid:
     spec: SolidSpec
     mesh: TriMesh
     manifold: object        # manifold3d.Manifold
-    volume: float           # mm^3, from the float64 mesh
+    volume: float           # mm^3 (manifold3d's, of the float32 vertices)
     bbox: tuple[np.ndarray, np.ndarray]
     tol: float
 
@@ -532,23 +532,24 @@ def build_solid(spec: SolidSpec, tol: float = DEFAULT_TOL_MM) -> Solid:
     vertices = vertices[used]
     F = remap[F]
 
-    _check_closed_mesh(spec, vertices, F, src)
-    volume = _signed_volume(vertices, F)
-    if not volume > 0:
-        raise QR3DError(spec.file, spec.labels[0] if len(spec.labels) == 1 else "surfaces",
-                        f"the solid's signed volume is {volume:.4g} mm^3: r_u x r_v points into"
-                        " the solid (reverse u or v of the surfaces)")
     mesh = manifold3d.Mesh(vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
                            tri_verts=np.ascontiguousarray(F, dtype=np.uint32))
     try:
         man = manifold3d.Manifold(mesh)
         status = man.status()
+        problem = None if status == manifold3d.Error.NoError else f"status {status.name}"
     except Exception as exc:  # ManifoldError
+        man, problem = None, str(exc)
+    if problem is not None:
+        # say where: an open or doubled mesh edge, and the patch it belongs to
+        _check_closed_mesh(spec, vertices, F, src)
         raise QR3DError(spec.file, "surfaces", f"the tessellated solid is not a closed"
-                        f" 2-manifold (manifold3d: {exc})") from None
-    if status != manifold3d.Error.NoError:
-        raise QR3DError(spec.file, "surfaces", f"the tessellated solid is not a closed"
-                        f" 2-manifold (manifold3d status {status.name})")
+                        f" 2-manifold (manifold3d: {problem})")
+    volume = float(man.volume())     # signed: negative if the faces point inwards
+    if not volume > 0:
+        raise QR3DError(spec.file, spec.labels[0] if len(spec.labels) == 1 else "surfaces",
+                        f"the solid's signed volume is {volume:.4g} mm^3: r_u x r_v points into"
+                        " the solid (reverse u or v of the surfaces)")
     return Solid(spec, TriMesh(vertices, F), man, volume,
                  (vertices.min(axis=0), vertices.max(axis=0)), tol)
 
@@ -675,12 +676,6 @@ def _walls_and_base(vertices: np.ndarray, loops: list[np.ndarray], base_z: float
     tri = ids[np.asarray(tri, dtype=np.int64)]
     tris.append(tri[:, ::-1])
     return np.concatenate(tris), np.concatenate(bottoms)
-
-
-def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
-    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    a, b, d = v[f[:, 0]] - c, v[f[:, 1]] - c, v[f[:, 2]] - c
-    return float(np.einsum("ij,ij->", a, np.cross(b, d)) / 6.0)
 
 
 def _check_closed_mesh(spec: SolidSpec, v: np.ndarray, f: np.ndarray, src: np.ndarray) -> None:
