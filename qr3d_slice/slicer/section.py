@@ -156,6 +156,16 @@ class Slicer:
 
     def _batch_once(self, zb: np.ndarray):
         hs = zb - EPS_H
+        if self.spec.kind == "slab" and np.any(hs <= self.spec.base_z):
+            # below a slab's base there is no material
+            live = hs > self.spec.base_z
+            out = [LayerContours(float(z), float(h), ()) for z, h in zip(zb, hs)]
+            if live.any():
+                sub, fails = self._batch_once(zb[live])
+                for k, lc in zip(np.flatnonzero(live), sub):
+                    out[k] = lc
+                return out, fails
+            return out, {}
         graphs = [patch_contours(g, hs) for g in self.grids]
         n = [len(gr.succ) for gr in graphs]
         off = np.concatenate([[0], np.cumsum(n)])

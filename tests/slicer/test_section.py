@@ -222,6 +222,9 @@ def test_sections_in_any_order_and_outside_the_solid():
         assert mp.area == pytest.approx(again[k].area, rel=1e-12)
     assert got[3].is_empty
     assert got[1].area == pytest.approx(80.0 * 80.0, rel=1e-9)   # below the surface: the footprint
+    # at and below the slab's base (z = 0) there is no material
+    assert all(mp.is_empty for mp in sections(spec, [0.0, -1.0]))
+    assert not section(spec, 1e-6).is_empty
 
 
 def test_composite_surface_sections_match_the_single_surface():
