@@ -554,6 +554,11 @@ def build_solid(spec: SolidSpec, tol: float = DEFAULT_TOL_MM) -> Solid:
                  (vertices.min(axis=0), vertices.max(axis=0)), tol)
 
 
+def solid_of_part(part, tol: float = DEFAULT_TOL_MM) -> Solid:
+    """build_solid of a part.Part (SolidSpec.from_part)."""
+    return build_solid(SolidSpec.from_part(part), tol)
+
+
 def _edge_points(e: Edge, pm: _PatchMesh) -> np.ndarray:
     return pm.grid[_side_grid_nodes(len(pm.us), len(pm.vs), e.side)]
 

@@ -168,10 +168,15 @@ def make_grid(surf: BSplineSurface, index: int, outer=(False,) * 4, *, grid_tol:
 
 
 def with_lines(g: SliceGrid, us=(), vs=()) -> SliceGrid:
-    """The grid with more grid lines (a finer grid where it was too coarse)."""
-    u = _merge_params(g.us, [np.asarray(us, dtype=float)])
-    v = _merge_params(g.vs, [np.asarray(vs, dtype=float)])
-    return grid_on(g.surf, g.index, g.outer, u, v)
+    """The grid with the intervals that hold the parameters us (vs) halved:
+    a finer grid where it was too coarse (at most one new line per interval)."""
+    def halve(t, x):
+        x = np.asarray(x, dtype=float)
+        if not len(x):
+            return t
+        i = np.unique(np.clip(np.searchsorted(t, x, side="right") - 1, 0, len(t) - 2))
+        return _merge_params(t, [0.5 * (t[i] + t[i + 1])])
+    return grid_on(g.surf, g.index, g.outer, halve(g.us, us), halve(g.vs, vs))
 
 
 def grid_on(surf: BSplineSurface, index: int, outer, us: np.ndarray, vs: np.ndarray) -> SliceGrid:
@@ -180,9 +185,12 @@ def grid_on(surf: BSplineSurface, index: int, outer, us: np.ndarray, vs: np.ndar
     pw = surf.homogeneous
     bu = basis_matrix(surf.knots_u, p, us, 1)        # (2, Mu, ncu)
     bv = basis_matrix(surf.knots_v, q, vs, 1)        # (2, Mv, ncv)
-    line_u = np.einsum("djb,abc->ajdc", bv, pw, optimize=True)   # (ncu, Mv, 2, 4)
-    line_v = np.einsum("dia,abc->ibdc", bu, pw, optimize=True)   # (Mu, ncv, 2, 4)
-    hom = np.einsum("ia,ajc->ijc", bu[0], line_u[:, :, 0, :], optimize=True)
+    # (BLAS products in a fixed order: einsum's optimiser may pick a huge intermediate)
+    line_u = np.tensordot(pw, bv, axes=([1], [2])).transpose(0, 3, 2, 1)   # (ncu, Mv, 2, 4)
+    line_v = np.tensordot(bu, pw, axes=([2], [0])).transpose(1, 2, 0, 3)   # (Mu, ncv, 2, 4)
+    line_u = np.ascontiguousarray(line_u)
+    line_v = np.ascontiguousarray(line_v)
+    hom = np.tensordot(bu[0], line_u[:, :, 0, :], axes=([1], [0]))        # (Mu, Mv, 4)
     xyz = hom[..., :3] / hom[..., 3:]
     uc, vc = 0.5 * (us[1:] + us[:-1]), 0.5 * (vs[1:] + vs[:-1])
     zc = surf.grid(uc, vc)[..., 2]
@@ -348,14 +356,24 @@ def _horner(c: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return val, der
 
 
-def _power_roots(m, coef, a, b, za, h):
+def _unique_sorted(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(unique values, inverse) of a sorted array."""
+    if not len(e):
+        return e, np.zeros(0, dtype=np.int64)
+    start = np.concatenate([[True], e[1:] != e[:-1]])
+    return e[start], np.cumsum(start) - 1
+
+
+def _power_roots(m, coef, inv, a, b, za, h):
     """Roots of z = h on grid edges [a, b] (one sign change), in the local
     power basis: Newton safeguarded by bisection on tau in [0, 1].
 
-    m (N, p+1, p+1) power matrices, coef (N, p+1, 2, 4) homogeneous control
-    values of the line and of its cross derivative.  Returns t, r, r_t, r_x."""
-    pw = np.einsum("nkr,nrc->nkc", m, coef[:, :, 0, :])      # (N, p+1, 4): line, power basis
-    px = np.einsum("nkr,nrc->nkc", m, coef[:, :, 1, :])      # cross derivative
+    Per edge (an edge crosses many planes on a steep wall): m (E, p+1, p+1)
+    power matrices, coef (E, p+1, 2, 4) homogeneous control values of the
+    line and of its cross derivative; inv maps each crossing to its edge.
+    Returns t, r, r_t, r_x per crossing."""
+    pw = np.matmul(m, coef[:, :, 0, :])[inv]                  # (N, p+1, 4): line, power basis
+    px = np.matmul(m, coef[:, :, 1, :])[inv]                  # cross derivative
     g = pw[:, :, 2] - h[:, None] * pw[:, :, 3]                # w (z - h)
     w = pw[:, :, 3]
     hi_pos = ~(za > h)              # g(1) > 0 when g(0) <= 0
@@ -367,7 +385,17 @@ def _power_roots(m, coef, a, b, za, h):
     with np.errstate(divide="ignore", invalid="ignore"):
         x = np.clip(g0 / (g0 - g1), 0.0, 1.0)
     x = np.where(np.isfinite(x), x, 0.5)
-    act = np.arange(len(x))
+    # plain Newton first, on all crossings at once (a short polynomial piece
+    # from the chord's root: quadratic convergence in a few steps) ...
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(3):
+            gv, gd = _horner(g, x)
+            nx = x - gv / gd
+            x = np.where(np.isfinite(nx), np.clip(nx, 0.0, 1.0), x)
+    gv = _horner(g, x)[0]
+    wv = _horner(w, x)[0]
+    # ... then the safeguarded iteration for the few that did not converge
+    act = np.flatnonzero(~(np.abs(gv) <= Z_TOL * np.abs(wv)))
     for _ in range(100):
         if not len(act):
             break
@@ -469,9 +497,11 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
     if isu.any():
         e = eid[isu]
         i, j = np.divmod(e, nv)
-        sp = g.span_u[i]
-        coef = g.line_u[sp[:, None] - p + np.arange(p + 1), j[:, None]]       # (N, p+1, 2, 4)
-        t, r, rt, rx = _power_roots(g.power_u[i], coef, g.us[i], g.us[i + 1], Z[i, j], h[isu])
+        ue, inv = _unique_sorted(e)
+        iu_, ju_ = np.divmod(ue, nv)
+        spu = g.span_u[iu_]
+        coef = g.line_u[spu[:, None] - p + np.arange(p + 1), ju_[:, None]]   # (E, p+1, 2, 4)
+        t, r, rt, rx = _power_roots(g.power_u[iu_], coef, inv, g.us[i], g.us[i + 1], Z[i, j], h[isu])
         uv[isu] = np.column_stack([t, g.vs[j]])
         xyz[isu] = r
         tan[isu] = _tangent(rt, rx)
@@ -479,9 +509,11 @@ def patch_contours(g: SliceGrid, zs: np.ndarray) -> PatchGraph:
     if isv.any():
         e = eid[isv] - n_ue
         i, j = np.divmod(e, nv - 1)
-        sp = g.span_v[j]
-        coef = g.line_v[i[:, None], sp[:, None] - q + np.arange(q + 1)]
-        t, r, rt, rx = _power_roots(g.power_v[j], coef, g.vs[j], g.vs[j + 1], Z[i, j], h[isv])
+        ue, inv = _unique_sorted(e)
+        iv_, jv_ = np.divmod(ue, nv - 1)
+        spv = g.span_v[jv_]
+        coef = g.line_v[iv_[:, None], spv[:, None] - q + np.arange(q + 1)]
+        t, r, rt, rx = _power_roots(g.power_v[jv_], coef, inv, g.vs[j], g.vs[j + 1], Z[i, j], h[isv])
         uv[isv] = np.column_stack([g.us[i], t])
         xyz[isv] = r
         tan[isv] = _tangent(rx, rt)

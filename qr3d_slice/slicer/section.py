@@ -51,7 +51,7 @@ from .loops import LINK, SectionWarning, link_terminals, order_loops, rings_to_p
 EPS_H = 1e-9            # planes are moved down by this much (mm): see the module docstring
 DEFAULT_CHORD_TOL = 0.001
 BATCH_PLANES = 32
-GRID_TOL_FACTOR = 5.0   # the grid's chord tolerance (density), x chord_tol
+GRID_TOL_FACTOR = 20.0  # the grid's chord tolerance (density), x chord_tol
 MAX_ROUNDS = 40         # halvings of a chord
 REGRID_ROUNDS = 4       # grid refinements where a chord's arc is not found
 CHORD_MARGIN = 0.95     # chords are accepted at 0.95 x chord_tol (the estimate is not a bound)
