@@ -56,6 +56,7 @@ Z_TOL = 1e-12           # |z - h| of a converged crossing, mm
 # may miss are lower (shallower) than that -- the section of a surface
 # within that distance of the true one.
 CRIT_DELTA = 0.5
+BOX_PAD = 0.25          # arc_midpoints searches the chord's cell widened by this fraction
 
 
 # ---------------------------------------------------------------- the grid
@@ -738,7 +739,13 @@ def arc_midpoints(surf: BSplineSurface, a_uv, b_uv, a_xy, b_xy, h, box=None):
     if box is None:
         lo, hi = _domain_box(surf, n)
     else:
+        # the cell, widened by a quarter on every side: an arc may bulge out of
+        # its cell a little where a cell edge is crossed twice between nodes
         lo, hi = box[:, [0, 2]], box[:, [1, 3]]
+        pad = BOX_PAD * (hi - lo)
+        (u0, u1), (v0, v1) = surf.domain
+        lo = np.maximum(lo - pad, [u0, v0])
+        hi = np.minimum(hi + pad, [u1, v1])
     mid = 0.5 * (a_uv + b_uv)
     luv = np.linalg.norm(b_uv - a_uv, axis=1)
     uv, r, ru, rv, ok = project_to_contour(surf, mid, h, 2.0 * luv, lo, hi)

@@ -54,7 +54,7 @@ BATCH_PLANES = 32
 GRID_TOL_FACTOR = 20.0  # the grid's chord tolerance (density), x chord_tol
 MAX_ROUNDS = 40         # halvings of a chord
 REGRID_ROUNDS = 4       # grid refinements where a chord's arc is not found
-CHORD_MARGIN = 0.95     # chords are accepted at 0.95 x chord_tol (the estimate is not a bound)
+CHORD_MARGIN = 0.9      # chords are accepted at 0.9 x chord_tol (the estimate is not a bound)
 
 
 @dataclass(frozen=True)
