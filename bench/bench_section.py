@@ -53,6 +53,17 @@ def main() -> None:
     run("puck", example_spec("puck"))
     run(f"wave + {a.modules}x{a.modules} grooved modules",
         SolidSpec.slab(wave_five_patches(True, a.modules), 0.0))
+    try:                                   # the real thing, if the embedding runs here
+        from qr3d_slice.embed.pipeline import embed
+        from qr3d_slice.part import part_from_dict, read_part
+        part = read_part(ROOT / "examples" / "wave.json")
+        t = time.perf_counter()
+        doc = embed(part, progress=lambda s: None).document
+        print(f"(embedded the wave's QR code in {time.perf_counter() - t:.1f} s)")
+        emb = part_from_dict(doc, file="wave-embedded", base_dir=ROOT / "examples", geometry=False)
+        run("wave with its embedded QR code", SolidSpec.from_part(emb))
+    except Exception as exc:  # the embedding is another module's work
+        print(f"(embedded wave skipped: {exc})")
 
 
 if __name__ == "__main__":
