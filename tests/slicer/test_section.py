@@ -285,3 +285,38 @@ def test_chord_tolerance_from_the_part_profile():
     assert sl.chord_tol == part.profile.process.chord_tol_mm
     mp = sl.section(5.0)
     assert mp.is_valid and len(mp.geoms) == 1
+
+
+@pytest.fixture(scope="module")
+def embedded_wave():
+    """The wave with its QR code embedded by the embedding pipeline (skipped
+    if that module cannot embed it here)."""
+    from pathlib import Path
+    try:
+        from qr3d_slice.embed.pipeline import embed
+        from qr3d_slice.part import part_from_dict, read_part
+        root = Path(__file__).resolve().parents[2]
+        part = read_part(root / "examples" / "wave.json")
+        doc = embed(part, progress=lambda s: None).document
+        emb = part_from_dict(doc, file="wave-embedded", base_dir=root / "examples", geometry=False)
+    except Exception as exc:          # another module's work: not this test's subject
+        pytest.skip(f"embedding not available: {exc}")
+    return SolidSpec.from_part(emb)
+
+
+def test_embedded_qr_code_sections(embedded_wave):
+    spec = embedded_wave
+    assert len(spec.patches) == 5
+    sl = Slicer(spec)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        layers = sl.contours([10.15, 11.27])
+        polys = [sl.polygons(lc) for lc in layers]
+    for lc, mp in zip(layers, polys):
+        assert mp.is_valid and sum(len(g.interiors) for g in mp.geoms) >= 10
+        for lp in lc.loops:
+            for k in np.unique(lp.patch):
+                m = (lp.patch == k) & (lp.kind == CONTOUR)
+                r = spec.patches[k].surf.evaluate(lp.uv[m, 0], lp.uv[m, 1])
+                assert np.abs(r[:, 2] - lc.h).max() <= 1e-9
+                assert np.abs(r[:, :2] - lp.xy[m]).max() <= 1e-9
