@@ -51,7 +51,9 @@ _PARAM = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
 @dataclass
 class SimConfig:
     seed: int = 0
-    speed: float = 1.0             # simulated seconds per real second
+    # Simulated seconds per real second.  A bare sim:// is a dry run: moves,
+    # heating and homing take no noticeable time (?speed=1 prints in real time).
+    speed: float = 100000.0
     baud: int = 0                  # byte-rate emulation (0 = instantaneous wire)
     corrupt: float = 0.0           # host->firmware: P(one bit flipped) per line
     drop_ok: float = 0.0           # firmware->host: P(an "ok" line is lost)

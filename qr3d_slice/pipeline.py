@@ -15,6 +15,7 @@ import numpy as np
 from .part import Part, part_from_dict
 
 Progress = Callable[[str], None]
+VALIDATE_TOL_MM = 0.05
 
 
 def _quiet(_: str) -> None:
@@ -67,7 +68,9 @@ def slice_part(part: Part, progress: Progress = _quiet) -> SliceResult:
     part = embedded(part, progress)
     lap("embed")
     spec = solid_spec(part)
-    solid = build_solid(spec)
+    # The mesh only validates the solid (manifold3d) and bounds it: the layers
+    # come from the surfaces themselves, so a coarse tolerance does.
+    solid = build_solid(spec, VALIDATE_TOL_MM)
     lo, hi = solid.bbox
     progress(f"solid: {len(solid.mesh.faces)} triangles, volume {solid.volume:.0f} mm^3, valid")
     lap("solid")
