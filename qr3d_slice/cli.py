@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "slice": ("embed, slice and write G-code", "qr3d_slice.commands:slice_cmd"),
     "export": ("write the (embedded) solid as STL or 3MF", "qr3d_slice.commands:export_cmd"),
     "print": ("embed, slice and stream to a printer", "qr3d_slice.commands:print_cmd"),
+    "check": ("render the code as a camera sees it and decode it", "qr3d_slice.check.cli:check_cmd"),
     "stream": ("stream a G-code file to a printer", "qr3d_slice.commands:stream_cmd"),
 }
 
