@@ -60,8 +60,8 @@ class CodeKnots:
         extended linearly beyond the code: a Newton start, not a projection."""
         a, b = (np.asarray(x, float), np.asarray(y, float))
         along_u, along_v = (a, b) if self.axis_u == 0 else (b, a)
-        return np.column_stack([_extrap(along_u.ravel(), self.u_lines, self.u),
-                                _extrap(along_v.ravel(), self.v_lines, self.v)])
+        return np.column_stack([extrapolate(along_u.ravel(), self.u_lines, self.u),
+                                extrapolate(along_v.ravel(), self.v_lines, self.v)])
 
 
 def _initial_uv(surf: BSplineSurface, frame: QRFrame, uv0, pts: np.ndarray):
@@ -159,8 +159,9 @@ def _blend_knots(cols: np.ndarray) -> np.ndarray:
     return (1 - s) * cols.min(axis=1) + s * cols.max(axis=1)
 
 
-def _extrap(t: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """np.interp of t through (xs, ys), xs monotone either way, extended linearly."""
+def extrapolate(t: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """np.interp of t through (xs, ys), xs monotone either way, extended
+    linearly past both ends (the knot <-> planar line maps)."""
     if xs[0] > xs[-1]:
         xs, ys = xs[::-1], ys[::-1]
     out = np.interp(t, xs, ys)

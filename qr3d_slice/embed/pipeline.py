@@ -23,7 +23,7 @@ from ..qrcode import qr_matrix
 from .frame import QRFrame, build_frame
 from .grid import CodeGrid
 from .groove import GrooveResult, groove
-from .knots import CodeKnots, code_knots
+from .knots import N_TZ, CodeKnots, code_knots
 from .refine import RefinedSurface, refine
 
 MAX_VIEW_ANGLE_DEG = 20.0   # the paper saw scanning fail beyond about 20 degrees
@@ -100,7 +100,7 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     if ck.quiet_mm < QUIET_ZONE_MODULES * lm:
         warnings.append(f"only {ck.quiet_mm / lm:.1f} modules of surface surround the code "
                         f"(a quiet zone of {QUIET_ZONE_MODULES} is recommended)")
-    say(f"knots: {len(ck.u)} x {len(ck.v)} code lines, transient zone {N_TZ_DOC}"
+    say(f"knots: {len(ck.u)} x {len(ck.v)} code lines, transient zone of {N_TZ} intervals"
         + (" (re-netted around the pole)" if frame.pole else ""))
     if not frame.pole:
         rs = refine(surf, frame, ck)
@@ -114,9 +114,6 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     emb = Embedding({}, grid, frame, ck, rs, gr, surf, uv0, seconds, warnings)
     emb.document = embedded_document(part, emb)
     return emb
-
-
-N_TZ_DOC = "N_TZ = 4 intervals of 1 module"
 
 
 def embedded_document(part: Part, emb: Embedding) -> dict:

@@ -33,7 +33,7 @@ import numpy as np
 from ..bspline import BSplineSurface, greville
 from ..projection import project_along
 from .frame import QRFrame
-from .knots import CodeKnots
+from .knots import CodeKnots, extrapolate
 
 
 @dataclass(frozen=True)
@@ -50,15 +50,6 @@ class RefinedSurface:
 
     def patches(self, middle: BSplineSurface | None = None) -> list[BSplineSurface]:
         return [self.left, self.bottom, middle or self.middle, self.top, self.right]
-
-
-def _linear_map(t: np.ndarray, knots: np.ndarray, lines: np.ndarray) -> np.ndarray:
-    """Piecewise-linear knot -> planar map, extended linearly past both ends."""
-    out = np.interp(t, knots, lines)
-    lo, hi = t < knots[0], t > knots[-1]
-    out[lo] = lines[0] + (t[lo] - knots[0]) * (lines[1] - lines[0]) / (knots[1] - knots[0])
-    out[hi] = lines[-1] + (t[hi] - knots[-1]) * (lines[-1] - lines[-2]) / (knots[-1] - knots[-2])
-    return out
 
 
 def _weight(t: np.ndarray, lo_edge: float, code_lo: float, code_hi: float, hi_edge: float):
@@ -90,8 +81,8 @@ def refine(surf: BSplineSurface, frame: QRFrame, ck: CodeKnots) -> RefinedSurfac
     border_v = (np.arange(nv) < q) | (np.arange(nv) >= nv - q)
 
     # Planar positions: the code grid's map at the Greville abscissae ...
-    along_u = _linear_map(gu, ck.u, ck.u_lines)
-    along_v = _linear_map(gv, ck.v, ck.v_lines)
+    along_u = extrapolate(gu, ck.u, ck.u_lines)
+    along_v = extrapolate(gv, ck.v, ck.v_lines)
     target = np.empty((nu, nv, 2))
     a, b = (0, 1) if ck.axis_u == 0 else (1, 0)
     target[..., a] = along_u[:, None]
