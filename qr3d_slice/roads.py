@@ -243,7 +243,7 @@ def _layer_heights(layer: np.ndarray, z: np.ndarray, placement) -> np.ndarray:
 
 # ---------------------------------------------------------------- top view
 
-CHUNK_CELLS = 2_000_000
+CHUNK_CELLS = 1_000_000
 
 
 def top_height(roads: Roads, x0: float, y0: float, dx: float, nx: int, ny: int) -> np.ndarray:
@@ -259,7 +259,7 @@ def top_height(roads: Roads, x0: float, y0: float, dx: float, nx: int, ny: int) 
     r, zz = 0.5 * roads.width[ok], roads.z[ok]
     # split long roads: the union of the pieces' capsules is the road's
     # capsule, and short pieces keep the bounding boxes tight
-    piece = max(4.0 * dx, 2.0 * float(r.max()) if len(r) else 0.0)
+    piece = max(4.0 * dx, 5.0 * float(r.max()) if len(r) else 0.0)
     L = np.hypot(bx - ax, by - ay)
     k = np.maximum(np.ceil(L / piece).astype(np.int64), 1)
     if (k > 1).any():
@@ -277,34 +277,37 @@ def top_height(roads: Roads, x0: float, y0: float, dx: float, nx: int, ny: int) 
     j_hi = np.minimum(np.floor((np.maximum(ay, by) + r - y0) / dx + 1e-9), ny - 1).astype(np.int64)
     ni = np.maximum(i_hi - i_lo + 1, 0)
     nj = np.maximum(j_hi - j_lo + 1, 0)
-    cells = ni * nj
-    keep = np.flatnonzero(cells > 0)
-    csum = np.cumsum(cells[keep])
-    start = 0
-    while start < len(keep):
-        base = csum[start - 1] if start else 0
-        stop = int(np.searchsorted(csum, base + CHUNK_CELLS, side="right"))
-        stop = max(stop, start + 1)
-        sel = keep[start:stop]
-        c = cells[sel]
-        rep = np.repeat(np.arange(len(sel)), c)
-        q = np.arange(len(rep)) - np.repeat(np.cumsum(c) - c, c)
-        s = sel[rep]
-        ii = i_lo[s] + q // nj[s]
-        jj = j_lo[s] + q % nj[s]
-        px = x0 + ii * dx
-        py = y0 + jj * dx
-        exs, eys = bx[s] - ax[s], by[s] - ay[s]
-        ll = exs * exs + eys * eys
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(ll > 0, ((px - ax[s]) * exs + (py - ay[s]) * eys) / ll, 0.0)
-        t = np.clip(t, 0.0, 1.0)
-        ddx = px - (ax[s] + t * exs)
-        ddy = py - (ay[s] + t * eys)
-        rr = r[s]
-        inside = ddx * ddx + ddy * ddy <= rr * rr * (1 + 1e-12)
-        np.maximum.at(out, (ii * ny + jj)[inside], zz[s][inside])
-        start = stop
+    # pieces of one bounding-box shape together: a broadcast (pieces, cells)
+    # block per shape, no per-cell index arithmetic
+    key = ni * (ny + 1) + nj
+    live = np.flatnonzero((ni > 0) & (nj > 0))
+    order = live[np.argsort(key[live], kind="stable")]
+    bounds = np.flatnonzero(np.diff(key[order])) + 1
+    for grp in np.split(order, bounds):
+        if not len(grp):
+            continue
+        gi, gj = int(ni[grp[0]]), int(nj[grp[0]])
+        oi = np.repeat(np.arange(gi), gj)[None, :]
+        oj = np.tile(np.arange(gj), gi)[None, :]
+        step = max(1, CHUNK_CELLS // (gi * gj))
+        for c0 in range(0, len(grp), step):
+            s = grp[c0:c0 + step]
+            ii = i_lo[s, None] + oi
+            jj = j_lo[s, None] + oj
+            sax, say = ax[s, None], ay[s, None]
+            exs, eys = bx[s, None] - sax, by[s, None] - say
+            ll = exs * exs + eys * eys
+            px = (x0 + ii * dx) - sax
+            py = (y0 + jj * dx) - say
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(ll > 0, (px * exs + py * eys) / ll, 0.0)
+            np.clip(t, 0.0, 1.0, out=t)
+            px -= t * exs
+            py -= t * eys
+            rr = r[s, None]
+            inside = px * px + py * py <= rr * rr * (1 + 1e-12)
+            flat = (ii * ny + jj)[inside]
+            np.maximum.at(out, flat, np.broadcast_to(zz[s, None], inside.shape)[inside])
     out[np.isneginf(out)] = np.nan
     return out.reshape(nx, ny)
 

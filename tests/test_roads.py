@@ -191,4 +191,25 @@ def test_raster_speed():
     H = top_height(r, 0.0, 0.0, 0.12, 500, 500)
     took = time.perf_counter() - t
     assert np.isfinite(H).mean() > 0.9
-    assert took < 15.0, took
+    assert took < 30.0, took   # ~4 s on one free core
+
+
+def test_parse_speed():
+    """A 400k-line file parses in a few seconds, every road recovered."""
+    import time
+    n = 400_000
+    rng = np.random.default_rng(2)
+    x = np.round(rng.uniform(0, 100, n), 3)
+    y = np.round(rng.uniform(0, 100, n), 3)
+    L = np.hypot(np.diff(x), np.diff(y))
+    e = np.concatenate([[0.0], np.cumsum(e_for(0.4, 0.2, L))])
+    body = [f"G1 X{a:.3f} Y{b:.3f} E{c:.5f}" for a, b, c in zip(x, y, e)]
+    text = "\n".join([";LAYER:0", "G92 E0", "G0 Z0.2", ";TYPE:SKIN", *body]) + "\n"
+    t = time.perf_counter()
+    r = read_roads(text)
+    took = time.perf_counter() - t
+    assert len(r) == n - 1
+    ok = L > 0.01      # widths of very short moves suffer from the 3-decimal rounding
+    np.testing.assert_allclose(r.width[ok], 0.4, rtol=0.05)
+    assert (r.feature == "SKIN").all() and (r.layer == 0).all()
+    assert took < 10.0, took
