@@ -44,7 +44,7 @@ import numpy as np
 from ..errors import QR3DError
 from ..embed.frame import QRFrame
 from ..embed.grid import CodeGrid
-from ..embed.obscurance import HeightField, obscurance
+from ..embed.obscurance import HeightField
 
 PX_PER_MODULE = 8
 FIELD_STEP = 1 / 8          # modules between height samples
@@ -56,6 +56,7 @@ AMBIENT = 0.85
 DIRECT = 0.15
 BACKGROUND = 0.3            # what shows beyond the surface (a grey table)
 CENTRAL = 0.6               # the part of a module averaged for its mean
+SMOOTH_TOL_MODULES = 0.02   # height off the interpolant of a smooth piece where W is interpolated
 
 # Named materials (linear RGB reflectance); '#rrggbb' is accepted too.
 MATERIALS = {
@@ -124,19 +125,29 @@ def _patch_samples(p, per_span: int = 2, cap: int = 400):
 
 
 def field_from_patches(patches, frame: QRFrame, grid: CodeGrid, *,
-                       margin_modules: float = MARGIN_MODULES) -> HeightField:
+                       margin_modules: float = MARGIN_MODULES,
+                       known: HeightField | None = None) -> HeightField:
     """The surface seen along -k: the planar raster projected onto every patch.
 
     Newton (projection.project_along) starts from the nearest of a dense
     parametric sample of the patches, seen along k; a point that does not
     land on its first patch tries the others from their own nearest sample.
-    NaN where no patch lies under a sample.
+    NaN where no patch lies under a sample.  ``known``: heights already
+    sampled on the same lattice (the embedding's field over the code and a
+    module around it), taken as they are; only the rest is projected.
     """
     from scipy.spatial import cKDTree
 
     from ..projection import project_along
 
     x0, dx, n = field_geometry(grid, margin_modules)
+    if known is not None:
+        # the lattice of the known samples, extended to cover at least the margin
+        if abs(known.dx - dx) > 1e-9 * dx or abs(known.x0 - known.y0) > 1e-9 * dx \
+                or known.shape[0] != known.shape[1]:
+            raise ValueError("the known heights are not on a square lattice of step dx")
+        m = max(0, int(np.ceil((known.x0 - x0) / dx - 1e-9)))
+        x0, n = known.x0 - m * dx, known.shape[0] + 2 * m
     xs = x0 + dx * np.arange(n)
     gx, gy = np.meshgrid(xs, xs, indexing="ij")
     world = frame.to_world(gx, gy).reshape(-1, 3)
@@ -146,11 +157,19 @@ def field_from_patches(patches, frame: QRFrame, grid: CodeGrid, *,
         loc = frame.to_local(p.evaluate(u, v))
         trees.append(cKDTree(loc[:, :2]))
         uvs.append(np.column_stack([u, v]))
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    heights = np.full((n, n), np.nan)
+    todo = np.ones((n, n), bool)
+    if known is not None:
+        i0 = j0 = m
+        heights[i0:i0 + known.shape[0], j0:j0 + known.shape[1]] = known.heights
+        todo[i0:i0 + known.shape[0], j0:j0 + known.shape[1]] = False
+    sel = np.flatnonzero(todo)
+    heights, todo = heights.ravel(), todo.ravel()[sel]
+    world = world[sel]
+    pts = np.column_stack([gx.ravel()[sel], gy.ravel()[sel]])
     dist = np.stack([t.query(pts)[0] for t in trees])           # (patches, N)
     order = np.argsort(dist, axis=0)
-    heights = np.full(len(pts), np.nan)
-    todo = np.ones(len(pts), bool)
+    hs = np.full(len(pts), np.nan)
     for rank in range(len(patches)):
         for k, p in enumerate(patches):
             idx = np.flatnonzero(todo & (order[rank] == k))
@@ -159,12 +178,13 @@ def field_from_patches(patches, frame: QRFrame, grid: CodeGrid, *,
             _, near = trees[k].query(pts[idx])
             r = project_along(p, world[idx], frame.k, uvs[k][near], strict=False, retry=False)
             ok = np.isfinite(r.t)
-            heights[idx[ok]] = frame.to_local(r.point[ok])[:, 2]
+            hs[idx[ok]] = frame.to_local(r.point[ok])[:, 2]
             todo[idx[ok]] = False
         # a point far from every patch (beyond the surface) stops early
         todo &= dist[order[rank], np.arange(len(pts))] < 2 * grid.module_mm
         if not todo.any():
             break
+    heights[sel] = hs
     return HeightField(x0, x0, dx, heights.reshape(n, n))
 
 
@@ -275,8 +295,12 @@ def scene_from_embedding(emb, data: str, *, name: str = "", report: dict | None 
                          middle=None) -> Scene:
     """The scene of an Embedding (optionally with another grooved middle patch)."""
     from ..embed.groove import N_RAYS
-    patches = emb.refined.patches(middle or emb.grooves.middle)
-    fld = field_from_patches(patches, emb.frame, emb.grid)
+    if middle is None:
+        # the embedding's own field over the code, the ungrooved surface beyond
+        # (grooving moves only the code's control points)
+        fld = field_from_patches([emb.original], emb.frame, emb.grid, known=emb.grooves.field)
+    else:
+        fld = field_from_patches(emb.refined.patches(middle), emb.frame, emb.grid)
     return Scene(emb.grid, emb.frame, fld, data, emb.grooves.d_max or 1000.0, N_RAYS, name,
                  "surface", report)
 
@@ -334,6 +358,64 @@ def classify_modules(mean: np.ndarray) -> np.ndarray:
         if s > best:
             best, thr = s, 0.5 * (v[i - 1] + v[i])
     return mean < thr
+
+
+def obscurance_fast(points, normals, field: HeightField, *, n_rays: int, d_max: float) -> np.ndarray:
+    """`obscurance.obscurance`, with rho evaluated only for the rays that hit
+    within d_max (rho = 1 for the others): the same W, to rounding."""
+    from ..embed.obscurance import ray_distances, rho
+    d = ray_distances(points, normals, field, n_rays=n_rays, d_max=d_max)
+    near = d <= d_max
+    s = (~near).sum(axis=1).astype(float)
+    r, c = np.nonzero(near)
+    s += np.bincount(r, weights=rho(d[r, c], d_max), minlength=len(d))
+    return s / d.shape[1]
+
+
+def adaptive_obscurance(hit: np.ndarray, nrm: np.ndarray, field: HeightField, *,
+                        n_rays: int, d_max: float, tol: float) -> np.ndarray:
+    """W per pixel, (H, W) from hits and normals (H, W, 3), NaN = no hit.
+
+    W is traced exactly on every second pixel in both directions; a pixel in
+    between takes the bilinear mean of its 4 coarse neighbours when they and
+    it lie on one smooth piece of surface (its height within ``tol`` of their
+    bilinear mean, all normals within ~8 degrees of its own), and is traced exactly otherwise (walls, edges,
+    groove floors near walls).  On the examples about 40 % of the pixels are
+    traced, with the same W to the Monte Carlo noise where interpolated.
+    """
+    nr, nc = hit.shape[:2]
+    w = np.full((nr, nc), np.nan)
+    ok = np.isfinite(hit[..., 2])
+    rows = np.unique(np.r_[np.arange(0, nr, 2), nr - 1])
+    cols = np.unique(np.r_[np.arange(0, nc, 2), nc - 1])
+    coarse = np.zeros((nr, nc), bool)
+    coarse[np.ix_(rows, cols)] = True
+    exact = coarse & ok
+    if exact.any():
+        w[exact] = obscurance_fast(hit[exact], nrm[exact], field, n_rays=n_rays, d_max=d_max)
+    # the coarse cell of every pixel: rows[a] <= r <= rows[a + 1]
+    a = np.clip(np.searchsorted(rows, np.arange(nr), side="right") - 1, 0, len(rows) - 2)
+    b = np.clip(np.searchsorted(cols, np.arange(nc), side="right") - 1, 0, len(cols) - 2)
+    r0, r1 = rows[a][:, None], rows[a + 1][:, None]
+    c0, c1 = cols[b][None, :], cols[b + 1][None, :]
+    fr = (np.arange(nr)[:, None] - r0) / np.maximum(r1 - r0, 1)
+    fc = (np.arange(nc)[None, :] - c0) / np.maximum(c1 - c0, 1)
+    corners = [(r0, c0), (r0, c1), (r1, c0), (r1, c1)]
+    z = hit[..., 2]
+    zc = np.stack([np.broadcast_to(z[rr, cc], (nr, nc)) for rr, cc in corners])
+    nn = np.stack([np.broadcast_to(nrm[rr, cc], (nr, nc, 3)) for rr, cc in corners])
+    wc = np.stack([np.broadcast_to(w[rr, cc], (nr, nc)) for rr, cc in corners])
+    wt = np.stack([(1 - fr) * (1 - fc), (1 - fr) * fc, fr * (1 - fc), fr * fc])
+    with np.errstate(invalid="ignore"):
+        smooth = (ok & np.isfinite(zc).all(axis=0) & np.isfinite(wc).all(axis=0)
+                  & (np.abs((wt * zc).sum(axis=0) - z) < tol)
+                  & ((nn * nrm[None]).sum(axis=-1).min(axis=0) > 0.99))
+    interp = smooth & ~coarse
+    w[interp] = (wt * np.nan_to_num(wc)).sum(axis=0)[interp]
+    rest = ok & ~coarse & ~interp
+    if rest.any():
+        w[rest] = obscurance_fast(hit[rest], nrm[rest], field, n_rays=n_rays, d_max=d_max)
+    return w
 
 
 def _minmod_diff(h: np.ndarray, dx: float, axis: int) -> np.ndarray:
@@ -406,9 +488,11 @@ def render(scene: Scene, *, tilt_deg: float = 0.0, material: str | None = None,
     ny = -map_coordinates(gyh, [ci, cj], order=1, mode="nearest")
     nrm = np.column_stack([nx, ny, np.ones_like(nx)])
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    w = np.full(len(orig), np.nan)
-    if hitm.any():
-        w[hitm] = obscurance(hit[hitm], nrm, fld, n_rays=scene.n_rays, d_max=scene.d_max)
+    nfull = np.full(orig.shape, np.nan)
+    nfull[hitm] = nrm
+    w = adaptive_obscurance(hit.reshape(nr, nc, 3), nfull.reshape(nr, nc, 3), fld,
+                            n_rays=scene.n_rays, d_max=scene.d_max,
+                            tol=SMOOTH_TOL_MODULES * lm).ravel()
     shade = np.full(len(orig), np.nan)
     shade[hitm] = ambient * w[hitm] + direct * np.clip(nrm @ v, 0, None)
     img = np.where(hitm[:, None], shade[:, None] * colour, background)
