@@ -241,13 +241,14 @@ def test_oversize_file_refused_without_reading(capsys, tmp_path):
 def test_oversize_stdin_refused(tmp_path):
     data = b" " * (32 * 1024 * 1024 + 1)
     r = subprocess.run([sys.executable, "-m", "qr3d_slice", "validate", "-"], input=data,
-                       capture_output=True, timeout=60)
+                       cwd=tmp_path, capture_output=True, timeout=60)
     assert r.returncode == 2
     assert b"larger than 32 MiB" in r.stderr and b"Traceback" not in r.stderr
 
 
 def test_stdin_part(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "qr3d_slice", "validate", "-"],
+    # From another folder: the installed package runs, not the source tree.
+    r = subprocess.run([sys.executable, "-m", "qr3d_slice", "validate", "-"], cwd=tmp_path,
                        input=(EXAMPLES / "wave.json").read_bytes(), capture_output=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert b"33 x 33" in r.stdout

@@ -17,7 +17,9 @@ class Temps(Listener):
 def test_clean_job_runs_every_line_once_in_order(job3000, fast):
     name = fresh_name()
     seen = Temps()
-    link, stats = stream(sim_url(name), job3000, fast=fast, listener=seen)
+    # Nothing is lost on a clean link, so a generous timeout costs nothing and
+    # keeps a loaded machine's scheduling pauses from passing for lost oks.
+    link, stats = stream(sim_url(name), job3000, fast=fast, listener=seen, timeout=2.0)
     fw = firmware(name)
     assert executed_texts(fw) == job_texts(job3000)
     # every job line ran numbered, numbers strictly increasing
