@@ -196,14 +196,17 @@ def field_from_roads(roads, frame: QRFrame, grid: CodeGrid, *, guess: HeightFiel
     The print's top is a height field along machine Z; a frame sample (x, y)
     is the point of that top whose frame coordinates are (x, y, z): found by
     fixed-point iteration (exact in one step when k is machine Z).  NaN
-    where nothing was printed.
+    where nothing was printed.  ``guess``: the surface's field, the first
+    guess of the heights and the lattice sampled (else `field_geometry`).
     """
     from ..roads import top_height
 
     x0, dx, n = field_geometry(grid, margin_modules)
+    if guess is not None:                 # its lattice (the surface's field)
+        x0, dx, n = guess.x0, guess.dx, guess.shape[0]
     xs = x0 + dx * np.arange(n)
     gx, gy = np.meshgrid(xs, xs, indexing="ij")
-    place = np.asarray(roads.placement, float)
+    place = np.asarray(roads.placement or (0.0, 0.0, 0.0), float)
     z = np.zeros_like(gx) if guess is None else np.nan_to_num(guess.heights, nan=0.0)
     # the machine raster: the region's bounding box, with its z range and a cell to spare
     zl = (np.nanmin(z) - 5 * grid.module_mm, np.nanmax(z) + grid.module_mm)

@@ -1,0 +1,172 @@
+"""`qr3d check` on the examples: they read; too shallow or corrupted codes do
+not; the printed (G-code) geometry looks like the surface."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qr3d_slice.check import render as R
+from qr3d_slice.check.decode import check_scene
+from qr3d_slice.cli import main
+from qr3d_slice.part import part_from_dict
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def example_doc(name: str, **qr) -> dict:
+    doc = json.loads((EXAMPLES / f"{name}.json").read_text())
+    if name == "tablet":
+        doc["qr"]["ob_lim"] = 0.2       # 0.15 grooves deeper than the tablet is thick
+    doc["qr"].update(qr)
+    return doc
+
+
+def example(name: str, sets=None, **qr):
+    return part_from_dict(example_doc(name, **qr), file=f"{name}.json", base_dir=EXAMPLES,
+                          sets=sets)
+
+
+def invert_data_modules(matrix: np.ndarray, fraction: float, seed: int = 1) -> np.ndarray:
+    """`fraction` of the modules outside the finder patterns (with their
+    separators) and the timing lines inverted."""
+    n = matrix.shape[0]
+    r, c = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    finder = ((r < 8) & (c < 8)) | ((r < 8) & (c >= n - 8)) | ((r >= n - 8) & (c < 8))
+    free = np.flatnonzero(~finder & (r != 6) & (c != 6))
+    pick = np.random.default_rng(seed).choice(free, int(round(fraction * free.size)), replace=False)
+    out = matrix.copy().ravel()
+    out[pick] = ~out[pick]
+    return out.reshape(n, n)
+
+
+@pytest.fixture(scope="module")
+def checked():
+    out = {}
+    for name in ("wave", "puck", "tablet"):
+        sc, emb = R.scene_for_part(example(name))
+        out[name] = (sc, emb, check_scene(sc))
+    return out
+
+
+@pytest.mark.parametrize("name", ["wave", "puck", "tablet"])
+def test_examples_read_at_their_default_settings(checked, name):
+    sc, emb, res = checked[name]
+    assert res.readable, [d.line() for d in res.results]
+    assert any(d.ok for d in res.results)
+    assert not any(d.text not in (None, sc.data) for d in res.results)   # no misreads
+    st = res.stats
+    assert st["light_mean"] - st["dark_mean"] > 0.3
+    # nearly every module on the right side of a mid threshold
+    assert st["misread_modules"] <= 0.02 * sc.grid.n ** 2
+    assert sc.report["global_offsets"] == emb.grooves.global_offsets
+
+
+@pytest.fixture(scope="module")
+def one_offset_wave():
+    """One global offset of l_m (max_offsets 1, ob_lim 0.99 stops there)."""
+    return R.scene_for_part(example("wave", max_offsets=1, ob_lim=0.99))
+
+
+def test_one_offset_groove_does_not_read(one_offset_wave):
+    sc, emb = one_offset_wave
+    assert emb.grooves.global_offsets == 1
+    res = check_scene(sc)
+    assert not res.readable
+    assert not any(d.ok for d in res.results)
+
+
+def test_forty_percent_of_modules_inverted_does_not_read(monkeypatch, checked):
+    """The same wave embedded with 40 % of its data modules inverted."""
+    from qr3d_slice.embed import pipeline
+    real = pipeline.qr_matrix
+    monkeypatch.setattr(pipeline, "qr_matrix",
+                        lambda *a, **k: invert_data_modules(real(*a, **k), 0.4))
+    part = example("wave")
+    sc, emb = R.scene_for_part(part)
+    assert (emb.grid.matrix != checked["wave"][0].grid.matrix).mean() > 0.25
+    res = check_scene(sc)
+    assert not res.readable
+    assert not any(d.text == part.qr.data for d in res.results)
+
+
+def test_embedded_file_is_rebuilt_from_its_code_patch(checked):
+    """An embedded part (qr.embedded) gives the same field as the embedding."""
+    sc, emb, res = checked["puck"]
+    doc = emb.document
+    part = part_from_dict(doc, file="puck.embedded.json", base_dir=EXAMPLES, geometry=False)
+    sc2, emb2 = R.scene_for_part(part)
+    assert emb2 is None and sc2.report["global_offsets"] == emb.grooves.global_offsets
+    a, b = sc.field, sc2.field
+    x0, dx, n = R.field_geometry(sc.grid)
+    xs = x0 + dx * np.arange(n)
+    gx, gy = np.meshgrid(xs, xs, indexing="ij")
+    ha, hb = a.height(gx, gy), b.height(gx, gy)
+    both = np.isfinite(ha) & np.isfinite(hb)
+    assert both.sum() > 0.97 * (np.isfinite(ha) | np.isfinite(hb)).sum()   # the puck is a disc
+    # (the two lattices are half a sample apart: they differ on the walls only)
+    assert np.median(np.abs(ha - hb)[both]) < 1e-3
+    res2 = check_scene(sc2)
+    assert res2.readable
+    assert np.array_equal(R.classify_modules(res2.rendering.module_mean),
+                          R.classify_modules(res.rendering.module_mean))
+
+
+def test_cli(tmp_path, checked, capsys):
+    sc, emb, _ = checked["puck"]
+    path = tmp_path / "puck.embedded.json"
+    path.write_text(json.dumps(emb.document))
+    png = tmp_path / "view.png"
+    assert main(["check", str(path), "--png", str(png), "--material", "yellow"]) == 0
+    out = capsys.readouterr().out
+    assert "readable: yes" in out and "contrast:" in out and "Table 1:" in out
+    assert "WeChatQRCode: read" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # bad input: exit 2 and a message, no traceback
+    assert main(["check", str(path), "--material", "mauve"]) == 2
+    assert "qr3d: error:" in capsys.readouterr().err
+    assert main(["check", str(path), "--from-gcode", str(tmp_path / "missing.gcode")]) == 2
+    assert "qr3d: error:" in capsys.readouterr().err
+    nocode = json.loads((EXAMPLES / "puck.json").read_text())
+    del nocode["qr"]
+    (tmp_path / "nocode.json").write_text(json.dumps(nocode))
+    assert main(["check", str(tmp_path / "nocode.json")]) == 2
+
+
+def test_cli_unreadable_exits_3(tmp_path, capsys, one_offset_wave):
+    """(The puck, flat and small, still reads with one offset: the wave does not.)"""
+    _, emb = one_offset_wave
+    path = tmp_path / "shallow.json"
+    path.write_text(json.dumps(emb.document))
+    assert main(["check", str(path)]) == 3
+    out = capsys.readouterr().out
+    assert "readable: NO" in out and "FAILED" in out
+
+
+@pytest.fixture(scope="module")
+def sliced_puck():
+    pytest.importorskip("qr3d_slice.roads")
+    from qr3d_slice.pipeline import slice_part
+    res = slice_part(example("puck", sets=["process.layer_height_mm=0.19"]))
+    return res
+
+
+def test_gcode_rendering_agrees_with_the_surface(sliced_puck, tmp_path):
+    from qr3d_slice.roads import read_roads
+
+    res = sliced_puck
+    sc, _ = R.scene_for_part(res.part)
+    g = R.scene_from_gcode(sc, read_roads(res.gcode))
+    assert g.source == "gcode"
+    a, b = check_scene(sc), check_scene(g)
+    ca = R.classify_modules(a.rendering.module_mean)
+    cb = R.classify_modules(b.rendering.module_mean)
+    assert (ca == cb).mean() > 0.97
+    assert (cb == sc.grid.matrix).mean() > 0.97
+    # and the command reads the G-code
+    part_file = tmp_path / "puck.json"
+    part_file.write_text(json.dumps(example_doc("puck")))
+    gcode = tmp_path / "puck.gcode"
+    gcode.write_text(res.gcode)
+    assert main(["check", str(part_file), "--from-gcode", str(gcode)]) in (0, 3)
