@@ -56,6 +56,8 @@ AMBIENT = 0.85
 DIRECT = 0.15
 BACKGROUND = 0.3            # what shows beyond the surface (a grey table)
 CENTRAL = 0.6               # the part of a module averaged for its mean
+PROJECT_TOL_MM = 1e-7       # Newton along -k: residual, and its iteration cap (the
+PROJECT_ITER = 10           # starts are near; samples beyond a patch stop at the cap)
 SMOOTH_TOL_MODULES = 0.02   # height off the interpolant of a smooth piece where W is interpolated
 
 # Named materials (linear RGB reflectance); '#rrggbb' is accepted too.
@@ -176,7 +178,8 @@ def field_from_patches(patches, frame: QRFrame, grid: CodeGrid, *,
             if not idx.size:
                 continue
             _, near = trees[k].query(pts[idx])
-            r = project_along(p, world[idx], frame.k, uvs[k][near], strict=False, retry=False)
+            r = project_along(p, world[idx], frame.k, uvs[k][near], strict=False, retry=False,
+                             tol=PROJECT_TOL_MM, max_iter=PROJECT_ITER)
             ok = np.isfinite(r.t)
             hs[idx[ok]] = frame.to_local(r.point[ok])[:, 2]
             todo[idx[ok]] = False
