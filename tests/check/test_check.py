@@ -170,3 +170,19 @@ def test_gcode_rendering_agrees_with_the_surface(sliced_puck, tmp_path):
     gcode = tmp_path / "puck.gcode"
     gcode.write_text(res.gcode)
     assert main(["check", str(part_file), "--from-gcode", str(gcode)]) in (0, 3)
+
+
+def test_embed_until_readable_offsets_past_a_too_shallow_groove():
+    """ob_lim 0.99 stops the embedding after 1 offset (unreadable, above);
+    the loop offsets on until the picture reads, and the document says so."""
+    from qr3d_slice.check.decode import embed_until_readable
+    emb, res = embed_until_readable(example("wave", max_offsets=6, ob_lim=0.99))
+    assert res.readable
+    assert 1 < emb.grooves.global_offsets <= 6
+    e = emb.document["qr"]["embedded"]
+    assert e["global_offsets"] == emb.grooves.global_offsets
+    assert e["max_depth_mm"] == pytest.approx(emb.grooves.global_offsets * 1.2)
+    # the limit is honoured
+    from qr3d_slice.errors import QR3DError
+    with pytest.raises(QR3DError, match="does not read"):
+        embed_until_readable(example("wave", max_offsets=1, ob_lim=0.99))
