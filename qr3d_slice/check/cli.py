@@ -93,12 +93,15 @@ def check_cmd(args: argparse.Namespace) -> int:
     if emb is not None:
         for w in emb.warnings:
             warn(w)
+    t_gcode = None
     if args.from_gcode:
+        tg = time.perf_counter()
         roads = read_gcode_roads(args.from_gcode)
         try:
             scene = scene_from_gcode(scene, roads)
         except QR3DError as e:
             raise e.located(args.from_gcode) from None
+        t_gcode = time.perf_counter() - tg
     t1 = time.perf_counter()
     kw = dict(material=args.material, seed=args.seed)
     res = check_scene(scene, require=args.require, tilt_deg=args.tilt, **kw)
@@ -110,8 +113,10 @@ def check_cmd(args: argparse.Namespace) -> int:
                f"{scene.grid.module_mm:g} mm, rendered from {src}")
     how = (f"embedded in memory in {emb.seconds:.2f} s" if emb is not None
            else "embedded part file")
-    out.append(f"  geometry: {how}; height field {scene.field.shape[0]}x{scene.field.shape[1]} "
-               f"in {t_scene:.2f} s")
+    t_field = t_scene - (emb.seconds if emb is not None else 0.0)
+    out.append(f"  geometry: {how}; surface height field {scene.field.shape[0]}x"
+               f"{scene.field.shape[1]} in {t_field:.2f} s"
+               + ("" if t_gcode is None else f"; G-code read and rasterised in {t_gcode:.2f} s"))
     out.append(f"  view: tilt {args.tilt:g} deg about x, material {args.material or 'white'}, "
                f"{r.gray.shape[1]}x{r.gray.shape[0]} px; render + decode {t_check:.2f} s")
     out.append(f"  contrast: {st['contrast']:+.3f} (darkest light module {st['light_min']:.3f}, "
