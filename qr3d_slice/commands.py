@@ -17,14 +17,21 @@ def _progress(s: str) -> None:
     print(f"qr3d: {s}", file=sys.stderr, flush=True)
 
 
+def add_until_readable(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--until-readable", action="store_true",
+                   help="keep offsetting (global, then local, within qr.max_offsets) until "
+                        "the rendered code decodes, instead of trusting ob_lim alone")
+
+
 def slice_cmd_args(p: argparse.ArgumentParser) -> None:
     add_part_arguments(p)
+    add_until_readable(p)
     p.add_argument("-o", "--output", required=True, help="the G-code file ('-' for stdout)")
 
 
 def slice_cmd(args: argparse.Namespace) -> int:
     from .pipeline import slice_part
-    res = slice_part(load_part(args), _progress)
+    res = slice_part(load_part(args), _progress, until_readable=args.until_readable)
     atomic_write(args.output, res.gcode)
     pl = res.placement
     _progress(f"placed the part at +({pl.dx:.2f}, {pl.dy:.2f}, {pl.dz:.2f}) mm on the bed; "
@@ -52,6 +59,7 @@ def export_cmd(args: argparse.Namespace) -> int:
 def print_cmd_args(p: argparse.ArgumentParser) -> None:
     from printer.cli import add_stream_arguments
     add_part_arguments(p)
+    add_until_readable(p)
     p.add_argument("--gcode", help="also keep the G-code in this file")
     add_stream_arguments(p)
 
@@ -60,7 +68,7 @@ def print_cmd(args: argparse.Namespace) -> int:
     from printer.cli import run_stream
     from .pipeline import slice_part
     part = load_part(args)
-    res = slice_part(part, _progress)
+    res = slice_part(part, _progress, until_readable=args.until_readable)
     if args.gcode:
         atomic_write(args.gcode, res.gcode)
     return run_stream(res.gcode.splitlines(), args, default_baud=part.profile.printer.baud,

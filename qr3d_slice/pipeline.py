@@ -37,11 +37,22 @@ def embedded(part: Part, progress: Progress = _quiet, *, until_readable: bool = 
     it embedded already)."""
     if part.qr is None or part.qr.embedded is not None:
         return part
-    from .embed.pipeline import embed
-    emb = embed(part, progress=lambda s: progress(f"embed: {s}"))
+    emb = embed_code(part, progress, until_readable=until_readable)
     base = part.path.parent if part.path else None
     return part_from_dict(emb.document, file=str(part.path or "<part>"), base_dir=base,
                           geometry=False)
+
+
+def embed_code(part: Part, progress: Progress = _quiet, *, until_readable: bool = False):
+    """The Embedding of the part's code: by ob_lim alone (the paper), or,
+    with until_readable, offset on until the rendered code decodes."""
+    say = lambda s: progress(f"embed: {s}")
+    if until_readable:
+        from .check.decode import embed_until_readable
+        emb, _ = embed_until_readable(part, progress=say)
+        return emb
+    from .embed.pipeline import embed
+    return embed(part, progress=say)
 
 
 def solid_spec(part: Part):
@@ -49,7 +60,8 @@ def solid_spec(part: Part):
     return SolidSpec.from_part(part)
 
 
-def slice_part(part: Part, progress: Progress = _quiet) -> SliceResult:
+def slice_part(part: Part, progress: Progress = _quiet, *,
+               until_readable: bool = False) -> SliceResult:
     from .gcode import gcode_from_layers
     from .slicer.layer import make_layers
     from .slicer.planes import layer_planes, mid_heights
@@ -65,7 +77,7 @@ def slice_part(part: Part, progress: Progress = _quiet) -> SliceResult:
         seconds[stage] = now - t
         t = now
 
-    part = embedded(part, progress)
+    part = embedded(part, progress, until_readable=until_readable)
     lap("embed")
     spec = solid_spec(part)
     # The mesh only validates the solid (manifold3d) and bounds it: the layers

@@ -18,15 +18,17 @@ def embed_cmd_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--png", metavar="PREFIX",
                    help="write PREFIX-obscurance.png (Fig. 10) and PREFIX-shaded.png")
     p.add_argument("--stl", help="also export the embedded solid as STL")
+    from ..commands import add_until_readable
+    add_until_readable(p)
 
 
 def embed_cmd(args: argparse.Namespace) -> int:
-    from .pipeline import embed
+    from ..pipeline import embed_code
     from .report import obscurance_png, report_dict, shaded_png, table1
 
     part = load_part(args)
-    progress = lambda s: print(f"qr3d: embed: {s}", file=sys.stderr)
-    emb = embed(part, progress=progress)
+    progress = lambda s: print(f"qr3d: {s}", file=sys.stderr)
+    emb = embed_code(part, progress, until_readable=args.until_readable)
     for w in emb.warnings:
         warn(w)
     rep = report_dict(emb, part.qr.ob_lim, part.qr.local_offsets, part.name)
