@@ -138,7 +138,9 @@ def _corner_params(knots, pw, p, frame: QRFrame, corners: np.ndarray) -> np.ndar
         if idx.size == 0:
             raise QR3DError(None, "qr.at", "the cap's boundary does not go round the code's centre")
         lo, hi = t[idx[0]], t[idx[0] + 1]
-        f = lambda s: float(np.cross(c, frame.to_local(_curve_eval(knots, pw, np.array([s]), p))[0, :2]))
+        def f(s):
+            x, y = frame.to_local(_curve_eval(knots, pw, np.array([s]), p))[0, :2]
+            return float(c[0] * y - c[1] * x)
         flo = f(lo)
         for _ in range(60):
             mid = 0.5 * (lo + hi)
