@@ -209,7 +209,8 @@ def _newton_along(surf, gamma, k, uv, tol, max_iter):
         d = surf.derivatives(uv[live, 0], uv[live, 1], order=1)
         res = d[:, 0, 0] - gamma[live] + t[live, None] * k
         jac = np.stack([d[:, 1, 0], d[:, 0, 1], np.broadcast_to(k, res.shape)], axis=2)
-        step = np.nan_to_num(_solve3(jac, -res))
+        # A singular system (a tangent vanishing at a pole) takes no step.
+        step = np.nan_to_num(_solve3(jac, -res), nan=0.0, posinf=0.0, neginf=0.0)
         new = uv[live] + step[:, :2]
         # A point whose iterate keeps leaving the domain is outside the surface
         # seen along k; clamp and keep going, then judge by the residual.
