@@ -94,10 +94,24 @@ def closest_point(surf: BSplineSurface, points, uv0=None, *, tol: float = 1e-12,
 
     Parameters that reach the domain's edge stay there and the iteration
     continues along the edge (the minimum of a point beyond the boundary is
-    on the boundary curve).
+    on the boundary curve).  Without uv0, Newton runs from each of the four
+    nearest samples and the nearest result is kept: beside a seam the
+    nearest samples may lie across it, where Newton stops at the domain's edge.
     """
     pts = np.atleast_2d(np.asarray(points, dtype=float))
-    uv = _start(surf, pts) if uv0 is None else np.array(uv0, dtype=float).reshape(-1, 2)
+    if uv0 is None:
+        best = None
+        for nth in range(4):
+            r = closest_point(surf, pts, _start(surf, pts, nth=nth), tol=tol, max_iter=max_iter)
+            if best is None:
+                best = r
+                continue
+            take = r.distance < best.distance
+            best = ClosestResult(np.where(take[:, None], r.uv, best.uv),
+                                 np.where(take[:, None], r.point, best.point),
+                                 np.where(take, r.distance, best.distance))
+        return best
+    uv = np.array(uv0, dtype=float).reshape(-1, 2)
     (u0, u1), (v0, v1) = surf.domain
     lo, hi = np.array([u0, v0]), np.array([u1, v1])
     span = hi - lo

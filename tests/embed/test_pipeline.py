@@ -39,6 +39,12 @@ def tablet():
     return part, embed(part)
 
 
+@pytest.fixture(scope="module")
+def puck():
+    part = load("puck")      # the code's centre is the cap's pole
+    return part, embed(part)
+
+
 def module_depths(emb):
     """Depth of the embedded surface below the original at every module
     centre, measured along -k from the planar code grid."""
@@ -50,7 +56,7 @@ def module_depths(emb):
     return (new.t - orig.t).reshape(x.shape)
 
 
-@pytest.mark.parametrize("fixture", ["wave", "tablet"])
+@pytest.mark.parametrize("fixture", ["wave", "tablet", "puck"])
 def test_grooves_reproduce_the_matrix(fixture, request):
     part, emb = request.getfixturevalue(fixture)
     depth = module_depths(emb)
@@ -156,3 +162,20 @@ def test_grooves_that_would_break_through_fail():
     part = part_from_dict(doc, file="thin.json", base_dir=EXAMPLES)
     with pytest.raises(QR3DError, match="break through"):
         embed(part)
+
+
+def test_pole_cap_is_renetted_exactly_on_its_boundary(puck):
+    part, emb = puck
+    assert emb.frame.pole
+    cap = part.surfaces["top"]
+    # The four ring patches end on the cap's boundary circle (r = 20 mm, z = 15).
+    for ring in (emb.refined.left, emb.refined.right, emb.refined.bottom, emb.refined.top):
+        (u0, u1), (v0, v1) = ring.domain
+        outer = ring.evaluate(np.linspace(u0, u1, 50), np.full(50, v1))
+        ref = closest_point(cap, outer)
+        assert ref.distance.max() <= 1e-9
+        assert np.allclose(ref.uv[:, 0], 1.0)          # u = 1 is the cap's rim
+    # The flat cap stays flat outside the grooves.
+    for p in emb.patches:
+        if p is not emb.grooves.middle:
+            assert np.allclose(p.control_points[..., 2], 15.0)
