@@ -11,6 +11,7 @@ from qr3d_slice.check import render as R
 from qr3d_slice.check.decode import check_scene
 from qr3d_slice.cli import main
 from qr3d_slice.part import part_from_dict
+from test_render import invert_data_modules
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -26,19 +27,6 @@ def example_doc(name: str, **qr) -> dict:
 def example(name: str, sets=None, **qr):
     return part_from_dict(example_doc(name, **qr), file=f"{name}.json", base_dir=EXAMPLES,
                           sets=sets)
-
-
-def invert_data_modules(matrix: np.ndarray, fraction: float, seed: int = 1) -> np.ndarray:
-    """`fraction` of the modules outside the finder patterns (with their
-    separators) and the timing lines inverted."""
-    n = matrix.shape[0]
-    r, c = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    finder = ((r < 8) & (c < 8)) | ((r < 8) & (c >= n - 8)) | ((r >= n - 8) & (c < 8))
-    free = np.flatnonzero(~finder & (r != 6) & (c != 6))
-    pick = np.random.default_rng(seed).choice(free, int(round(fraction * free.size)), replace=False)
-    out = matrix.copy().ravel()
-    out[pick] = ~out[pick]
-    return out.reshape(n, n)
 
 
 @pytest.fixture(scope="module")
