@@ -28,7 +28,7 @@ from serial.serialutil import SerialException, SerialTimeoutException
 
 from .gcode import Job
 from .log import Transcript
-from .protocol import (Busy, Echo, Fatal, FirmwareError, LineError, Noise, Ok, Resend,
+from .protocol import (Echo, Fatal, FirmwareError, LineError, Noise, Ok, Resend,
                        Start, Temps, Unknown, fence_line, fence_token, frame, parse_response,
                        probe_line)
 

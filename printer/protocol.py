@@ -11,7 +11,7 @@ these.  Formats follow Marlin 2.1 (queue.cpp, language.h):
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 # Marlin's MAX_CMD_SIZE is 96 and it stops storing at MAX_CMD_SIZE - 1, so a
 # framed line (without its newline) must stay below 95 characters.

@@ -28,7 +28,7 @@ import math
 import random
 import re
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 BOOT_BANNER = (

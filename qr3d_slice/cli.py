@@ -80,7 +80,6 @@ def validate_args(p: argparse.ArgumentParser) -> None:
 
 def validate(args: argparse.Namespace) -> int:
     import numpy as np
-    from .bspline import BSplineSurface
     from .part import CompositeSurface, Slab, surface_patches
     from . import qrcode
 

@@ -242,7 +242,7 @@ def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = Non
     """
     placement = placement or place(plan, profile)
     check_plan(plan, profile, placement)
-    pr, mat, proc = profile.printer, profile.material, profile.process
+    pr, mat = profile.printer, profile.material
     em = _Emitter(profile, placement)
 
     em.lines += _temperatures(profile)

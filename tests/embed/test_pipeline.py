@@ -9,10 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qr3d_slice.bspline import BSplineSurface
 from qr3d_slice.embed.pipeline import embed
 from qr3d_slice.errors import QR3DError
-from qr3d_slice.part import part_from_dict, read_part
+from qr3d_slice.part import part_from_dict
 from qr3d_slice.projection import closest_point, project_along
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
