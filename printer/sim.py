@@ -393,20 +393,15 @@ class Firmware:
             self.relative_e = False
         elif r.letter == "M" and r.code == 83:
             self.relative_e = True
-        elif r.letter == "M" and r.code in (104, 109):
-            if r.phase == 0 and r.params.get("S", r.params.get("R")) is not None:
-                self.hotend.target = r.params.get("S", r.params.get("R"))
+        elif r.letter == "M" and r.code in (104, 109, 140, 190):
+            # M104/M140 set a target; M109/M190 set it and wait for it.
+            heater = self.hotend if r.code in (104, 109) else self.bed
+            target = r.params.get("S", r.params.get("R"))
+            if r.phase == 0 and target is not None:
+                heater.target = target
             r.phase = 1
-            if r.code == 109:
-                wait = self._heat_wait(r, s, self.hotend)
-                if wait is not None:
-                    return wait
-        elif r.letter == "M" and r.code in (140, 190):
-            if r.phase == 0 and r.params.get("S", r.params.get("R")) is not None:
-                self.bed.target = r.params.get("S", r.params.get("R"))
-            r.phase = 1
-            if r.code == 190:
-                wait = self._heat_wait(r, s, self.bed)
+            if r.code in (109, 190):
+                wait = self._heat_wait(r, s, heater)
                 if wait is not None:
                     return wait
         elif r.letter == "M" and r.code == 105:

@@ -94,22 +94,28 @@ def closest_point(surf: BSplineSurface, points, uv0=None, *, tol: float = 1e-12,
 
     Parameters that reach the domain's edge stay there and the iteration
     continues along the edge (the minimum of a point beyond the boundary is
-    on the boundary curve).  Without uv0, Newton runs from each of the four
-    nearest samples and the nearest result is kept: beside a seam the
-    nearest samples may lie across it, where Newton stops at the domain's edge.
+    on the boundary curve).  Without uv0, a result that stopped on the
+    domain's edge is tried again from the next-nearest samples (up to four)
+    and the nearest kept: beside a seam the nearest sample may lie across
+    it, where Newton stops at the domain's edge.
     """
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     if uv0 is None:
-        best = None
-        for nth in range(4):
-            r = closest_point(surf, pts, _start(surf, pts, nth=nth), tol=tol, max_iter=max_iter)
-            if best is None:
-                best = r
-                continue
-            take = r.distance < best.distance
-            best = ClosestResult(np.where(take[:, None], r.uv, best.uv),
-                                 np.where(take[:, None], r.point, best.point),
-                                 np.where(take, r.distance, best.distance))
+        best = closest_point(surf, pts, _start(surf, pts), tol=tol, max_iter=max_iter)
+        (u0, u1), (v0, v1) = surf.domain
+        for nth in range(1, 4):
+            # Only a result on the domain's edge can be a seam's false stop.
+            uv = best.uv
+            edge = np.flatnonzero((uv[:, 0] <= u0) | (uv[:, 0] >= u1) |
+                                  (uv[:, 1] <= v0) | (uv[:, 1] >= v1))
+            if edge.size == 0:
+                break
+            r = closest_point(surf, pts[edge], _start(surf, pts[edge], nth=nth),
+                              tol=tol, max_iter=max_iter)
+            take = r.distance < best.distance[edge]
+            better = edge[take]
+            best.uv[better], best.point[better] = r.uv[take], r.point[take]
+            best.distance[better] = r.distance[take]
         return best
     uv = np.array(uv0, dtype=float).reshape(-1, 2)
     (u0, u1), (v0, v1) = surf.domain

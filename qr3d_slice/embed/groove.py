@@ -105,7 +105,7 @@ class GrooveState:
     def field(self) -> HeightField:
         h = self._heights.copy()
         if self._hb is not None:
-            h[self._hidx.as_tuple()] -= self._hb @ self.d
+            h[self._hidx] -= self._hb @ self.d
         return HeightField(*self._geometry, h)
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
@@ -213,14 +213,5 @@ def _field_samples(surf, frame, grid, mid, ck, lm):
         idx = np.flatnonzero(rest)[good]
         heights[idx] = frame.to_local(on_surf.point[good])[:, 2]
     b = basis_rows(mid, on_mid.uv[ok, 0], on_mid.uv[ok, 1]) if ok.any() else None
-    return heights.reshape(n, n), b, _Index(np.flatnonzero(ok), (n, n))
-
-
-class _Index:
-    """Where the middle patch's samples sit in the (n, n) height array."""
-
-    def __init__(self, flat, shape):
-        self.rows, self.cols = np.unravel_index(flat, shape)
-
-    def as_tuple(self):
-        return self.rows, self.cols
+    # (rows, cols) of the middle patch's samples in the (n, n) height array
+    return heights.reshape(n, n), b, np.unravel_index(np.flatnonzero(ok), (n, n))

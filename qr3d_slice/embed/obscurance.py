@@ -288,13 +288,18 @@ def rho(d, d_max: float, b: float = 0.1) -> np.ndarray:
     return np.where(near, np.clip(val, 0.0, 1.0), 1.0)
 
 
+def _vector_pair(a, b, names: str, n: str):
+    """Two finite (n, 3) float arrays of the same shape, or a ValueError."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 3 or b.shape != a.shape:
+        raise ValueError(f"{names} must both be ({n}, 3), got {a.shape}, {b.shape}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError(f"{names} must be finite")
+    return a, b
+
+
 def _check_rays(points, normals):
-    p = np.asarray(points, dtype=float)
-    n = np.asarray(normals, dtype=float)
-    if p.ndim != 2 or p.shape[1] != 3 or n.shape != p.shape:
-        raise ValueError(f"points and normals must both be (N, 3), got {p.shape}, {n.shape}")
-    if not (np.isfinite(p).all() and np.isfinite(n).all()):
-        raise ValueError("points and normals must be finite")
+    p, n = _vector_pair(points, normals, "points and normals", "N")
     length = np.linalg.norm(n, axis=1)
     if p.shape[0] and length.min() < 1e-12:
         raise ValueError("normals must be non-zero")
@@ -376,12 +381,7 @@ def obscurance_bruteforce(points, normals, field: HeightField, *, n_rays: int = 
 # --------------------------------------------------------------------------
 
 def _check_trace_args(origins, dirs, t_max):
-    o = np.asarray(origins, dtype=float)
-    d = np.asarray(dirs, dtype=float)
-    if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
-        raise ValueError(f"origins and dirs must both be (M, 3), got {o.shape}, {d.shape}")
-    if not (np.isfinite(o).all() and np.isfinite(d).all()):
-        raise ValueError("origins and dirs must be finite")
+    o, d = _vector_pair(origins, dirs, "origins and dirs", "M")
     if not (np.isfinite(t_max) and t_max >= 0):
         raise ValueError(f"t_max must be finite and >= 0, got {t_max!r}")
     return o, d
