@@ -1,7 +1,8 @@
 """Benchmark of the B-spline core against scipy's NdBSpline, same run.
 
 * evaluation of 1,000,000 points with first derivatives on the wave example
-  (points/s, ours and NdBSpline's for the point and both partials);
+  (points/s, ours and NdBSpline's for the point and both partials, and the
+  numpy basis functions with a gather, the compiled kernel's twin);
 * knot insertion of a 37x37 code's grid (4 knots per module plus buffer and
   transient zones: ~160 per direction) into the wave surface, against
   inserting the same knots one by one with scipy's BSpline.insert_knot.
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import BSpline, NdBSpline
 
-from qr3d_slice.bspline import BSplineSurface
+from qr3d_slice.bspline import BSplineSurface, basis_derivatives, find_span
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -48,6 +49,24 @@ def main() -> None:
     print(f"evaluate 1e6 points + r_u + r_v: qr3d {t_ours:.3f} s ({n / t_ours / 1e6:.2f} M pts/s), "
           f"NdBSpline {t_ref:.3f} s ({n / t_ref / 1e6:.2f} M pts/s); ratio {t_ref / t_ours:.2f}x; "
           f"max diff {err:.1e} mm")
+
+    def numpy_twin():
+        p, q = surf.degree
+        out = []
+        for s in range(0, n, 1 << 15):      # blocks bound the (N, 4, 4, 4) gather
+            uu, vv = u[s:s + (1 << 15)], v[s:s + (1 << 15)]
+            su, sv = find_span(surf.knots_u, p, uu), find_span(surf.knots_v, q, vv)
+            bu = basis_derivatives(surf.knots_u, p, uu, su, 1)
+            bv = basis_derivatives(surf.knots_v, q, vv, sv, 1)
+            iu = su[:, None] - p + np.arange(p + 1)
+            iv = sv[:, None] - q + np.arange(q + 1)
+            local = surf.homogeneous[iu[:, :, None], iv[:, None, :]]
+            out.append(np.einsum("nka,nabd,nlb->nkld", bu, local, bv, optimize=True))
+        return np.concatenate(out)
+
+    t_np, d_np = best(numpy_twin)
+    print(f"  numpy basis functions + gather (the kernel's twin): {t_np:.3f} s; "
+          f"kernel {t_np / t_ours:.1f}x faster; max diff {np.abs(d_np[..., :3] - d).max():.1e} mm")
 
     t_grid, _ = best(lambda: surf.grid_derivatives(np.linspace(0, 1, 1000), np.linspace(0, 1, 1000), 1))
     print(f"tensor grid 1000x1000 with r_u, r_v: qr3d {t_grid:.3f} s ({1e6 / t_grid / 1e6:.2f} M pts/s)")

@@ -7,6 +7,9 @@ polynomial algorithms applied to 4-D points (The NURBS Book, ch. 2-5).
 
 Everything is vectorised over parameter arrays: the basis functions of N
 points are an (N, p+1) array; loops run only over the degree (<= 5).
+Scattered evaluation, the inner step of every Newton projection, runs in a
+compiled kernel instead (`bspline_numba`), with these functions as its
+reference.
 """
 
 from __future__ import annotations
@@ -16,8 +19,6 @@ from functools import cached_property
 from math import comb, factorial
 
 import numpy as np
-
-_CHUNK = 1 << 15  # points per evaluation block: bounds the (N, p+1, q+1, 4) gather
 
 
 # --------------------------------------------------------------------------
@@ -223,28 +224,19 @@ class BSplineSurface:
 
     # -- evaluation -------------------------------------------------------
     def derivatives(self, u, v, order: int = 1) -> np.ndarray:
-        """(N, order+1, order+1, 3): [:, k, l] = d^(k+l) r / du^k dv^l."""
+        """(N, order+1, order+1, 3): [:, k, l] = d^(k+l) r / du^k dv^l.
+
+        Scattered points go through a compiled per-point kernel
+        (`bspline_numba`); `basis_derivatives` below is its numpy twin and
+        the reference the tests hold it to.
+        """
+        from .bspline_numba import surface_derivatives  # numba: imported on first use
+
         u = np.atleast_1d(np.asarray(u, dtype=float)).ravel()
         v = np.atleast_1d(np.asarray(v, dtype=float)).ravel()
         u, v = np.broadcast_arrays(u, v)
-        out = np.empty((u.size, order + 1, order + 1, 3))
-        for s in range(0, u.size, _CHUNK):
-            out[s:s + _CHUNK] = self._derivs_block(u[s:s + _CHUNK], v[s:s + _CHUNK], order)
-        return out
-
-    def _derivs_block(self, u: np.ndarray, v: np.ndarray, order: int) -> np.ndarray:
         p, q = self.degree
-        su = find_span(self.knots_u, p, u)
-        sv = find_span(self.knots_v, q, v)
-        bu = basis_derivatives(self.knots_u, p, u, su, order)  # (N, d+1, p+1)
-        bv = basis_derivatives(self.knots_v, q, v, sv, order)
-        iu = su[:, None] - p + np.arange(p + 1)
-        iv = sv[:, None] - q + np.arange(q + 1)
-        local = self.homogeneous[iu[:, :, None], iv[:, None, :]]  # (N, p+1, q+1, 4)
-        # Two batched matmuls (u, then v) beat one three-operand einsum here.
-        n = len(u)
-        tmp = np.matmul(bu, local.reshape(n, p + 1, 4 * (q + 1))).reshape(n, order + 1, q + 1, 4)
-        skl = np.matmul(bv[:, None], tmp)   # (N, order+1, order+1, 4)
+        skl = surface_derivatives(self.knots_u, self.knots_v, p, q, self.homogeneous, u, v, order)
         return _rational_derivatives(skl) if self.rational else skl[..., :3]
 
     def evaluate(self, u, v) -> np.ndarray:

@@ -218,46 +218,11 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
 
 
 def _newton_along(surf, gamma, k, uv, tol, max_iter):
-    (u0, u1), (v0, v1) = surf.domain
-    lo, hi = np.array([u0, v0]), np.array([u1, v1])
-    t = (gamma - surf.evaluate(uv[:, 0], uv[:, 1])) @ k
-    scale = surf.scale  # residuals in mm; tol is absolute (mm)
-    outside = np.zeros(len(gamma), dtype=bool)
-    # Iterate only the points still moving: most converge in 2-3 steps.
-    live = np.arange(len(gamma))
-    for _ in range(max_iter):
-        d = surf.derivatives(uv[live, 0], uv[live, 1], order=1)
-        res = d[:, 0, 0] - gamma[live] + t[live, None] * k
-        jac = np.stack([d[:, 1, 0], d[:, 0, 1], np.broadcast_to(k, res.shape)], axis=2)
-        # A singular system (a tangent vanishing at a pole) takes no step.
-        step = np.nan_to_num(_solve3(jac, -res), nan=0.0, posinf=0.0, neginf=0.0)
-        new = uv[live] + step[:, :2]
-        # A point whose iterate keeps leaving the domain is outside the surface
-        # seen along k; clamp and keep going, then judge by the residual.
-        out = (new < lo - 1e-9 * (hi - lo)).any(axis=1) | (new > hi + 1e-9 * (hi - lo)).any(axis=1)
-        outside[live] = out
-        # A converged point keeps its iterate (its next step is below tol);
-        # one off the domain keeps iterating, clamped, in case it comes back.
-        keep = (np.linalg.norm(res, axis=1) > tol) | out
-        uv[live[keep]] = np.clip(new[keep], lo, hi)
-        t[live[keep]] += step[keep, 2]
-        live = live[keep]
-        if live.size == 0:
-            break
+    """Newton for eq. (1) from uv (compiled, `projection_numba`); (uv, t, failed)."""
+    from .projection_numba import newton_along  # numba: imported on first use
+
+    uv, t, outside = newton_along(surf, gamma, k, uv, tol, max_iter)
     p = surf.evaluate(uv[:, 0], uv[:, 1])
     resid = np.linalg.norm(p - gamma + t[:, None] * k, axis=1)
-    failed = (resid > max(1e3 * tol, 1e-9 * scale)) | outside
+    failed = (resid > max(1e3 * tol, 1e-9 * surf.scale)) | outside
     return uv, t, failed
-
-
-def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Batched 3x3 solve by Cramer's rule; NaN where the system is singular
-    (a tangent vanishes at a pole), which the caller treats as no step."""
-    c0, c1, c2 = a[:, :, 0], a[:, :, 1], a[:, :, 2]
-    det = np.einsum("ij,ij->i", c0, np.cross(c1, c2))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x0 = np.einsum("ij,ij->i", b, np.cross(c1, c2)) / det
-        x1 = np.einsum("ij,ij->i", c0, np.cross(b, c2)) / det
-        x2 = np.einsum("ij,ij->i", c0, np.cross(c1, b)) / det
-    return np.column_stack([x0, x1, x2])
-

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from qr3d_slice.bspline import BSplineSurface
 from qr3d_slice.projection import ProjectionError, closest_point, project_along
 from test_bspline import example_surface
 
@@ -49,3 +50,34 @@ def test_projection_that_misses_the_surface_fails_clearly():
     with pytest.raises(ProjectionError) as err:
         project_along(surf, gamma, [0, 0, 1])
     assert list(err.value.indices) == [1]
+
+
+def quarter_cylinder(radius=10.0, length=20.0) -> BSplineSurface:
+    """x^2 + z^2 = R^2, x, z >= 0, y in [0, L]: a rational quadratic in u."""
+    s = np.sqrt(0.5)
+    arc = np.array([[radius, 0, 0], [radius, 0, radius], [0, 0, radius]], float)
+    pts = np.stack([arc + [0, y, 0] for y in (0.0, length)], axis=1)
+    w = np.array([[1, 1], [s, s], [1, 1]], float)
+    return BSplineSurface((2, 1), [0, 0, 0, 1, 1, 1], [0, 0, 1, 1], pts, w)
+
+
+def test_projection_along_onto_a_rational_cylinder_is_exact():
+    surf = quarter_cylinder()
+    rng = np.random.default_rng(5)
+    x, y = rng.uniform(0.0, 9.9, 2000), rng.uniform(0.0, 20.0, 2000)
+    gamma = np.column_stack([x, y, np.full_like(x, 30.0)])
+    res = project_along(surf, gamma, [0, 0, 1])
+    assert np.abs(res.point[:, 2] - np.sqrt(100.0 - x ** 2)).max() <= 1e-9
+    assert np.abs(res.t - (30.0 - res.point[:, 2])).max() <= 1e-9
+
+
+def test_projection_along_reaches_a_pole():
+    surf = example_surface("puck")       # a disc: the net's row u = 0 collapses to the centre
+    pole = surf.evaluate([0.0], [0.3])[0]
+    rng = np.random.default_rng(6)
+    xy = np.vstack([[0.0, 0.0], rng.normal(0, 0.05, (50, 2))])
+    gamma = pole + np.column_stack([xy, np.full(len(xy), 5.0)])
+    res = project_along(surf, gamma, [0, 0, 1])
+    residual = np.linalg.norm(res.point - (gamma - res.t[:, None] * [0, 0, 1]), axis=1)
+    assert residual.max() <= 1e-9
+    assert np.linalg.norm(res.point[0] - pole) <= 1e-9

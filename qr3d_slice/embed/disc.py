@@ -150,7 +150,18 @@ def _corner_params(knots, pw, p, frame: QRFrame, corners: np.ndarray) -> np.ndar
             else:
                 hi = mid
         out.append(0.5 * (lo + hi))
-    return np.array(out)
+    # A crossing a hair from a knot (a corner's ray through a knot's point,
+    # as on a symmetric disc) is taken at the knot: splitting there instead
+    # would leave a span of rounding-error length, which the pieces' knot
+    # vectors cannot be matched across.
+    out = np.array(out)
+    inner = knots[p + 1:len(knots) - p - 1]
+    if inner.size:
+        near = np.abs(out[:, None] - inner[None, :])
+        j = near.argmin(axis=1)
+        snap = near[np.arange(len(out)), j] <= 1e-9 * (knots[-1] - knots[0])
+        out[snap] = inner[j[snap]]
+    return out
 
 
 def disc_refine(surf: BSplineSurface, frame: QRFrame, grid: CodeGrid, uv0, *, name: str,

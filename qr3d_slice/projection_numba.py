@@ -1,0 +1,105 @@
+"""Newton along a direction (the paper's eq. 1), compiled: one loop per point.
+
+`newton_along(...)` is the iteration `projection.project_along` runs: solve
+r(u, v) = Gamma - t k by Newton on the 3x3 system [r_u  r_v  k] (du, dv, dt)
+= -(r - Gamma + t k), each point on its own until its residual is below tol.
+Written over numpy arrays it spent most of its time on per-iteration array
+passes over the points still moving; compiled, a point's iterations run in
+registers with its derivatives from `bspline_numba.point_derivatives`.
+
+Per point and iteration, exactly as the numpy version did:
+- a singular system (a tangent vanishing at a pole) takes no step;
+- an iterate that leaves the domain (beyond 1e-9 of its range) marks the
+  point outside; it is clamped and iterates on, in case it comes back;
+- a point stops when its residual is at most tol and its iterate is inside.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+from .bspline_numba import BLOCK, point_derivatives, scratch
+
+__all__ = ["newton_along"]
+
+
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+def _kernel(ku, kv, p, q, pw, rational, gamma, k, lo, hi, tol, max_iter, uv, t, outside):
+    n = gamma.shape[0]
+    kx, ky, kz = k[0], k[1], k[2]
+    eu = 1e-9 * (hi[0] - lo[0])
+    ev = 1e-9 * (hi[1] - lo[1])
+    nblocks = (n + BLOCK - 1) // BLOCK
+    for blk in prange(nblocks):
+        work = scratch(p, q, 1, 4)
+        d = np.empty((2, 2, 4))
+        r = np.empty(3)
+        ru = np.empty(3)
+        rv = np.empty(3)
+        for i in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+            u, v = uv[i, 0], uv[i, 1]
+            ti = np.nan
+            out = False
+            for it in range(max_iter + 1):
+                point_derivatives(ku, kv, p, q, pw, u, v, 1, work, d)
+                if rational:     # r = A / w, r_u = (A_u - w_u r) / w
+                    w = d[0, 0, 3]
+                    for c in range(3):
+                        r[c] = d[0, 0, c] / w
+                        ru[c] = (d[1, 0, c] - d[1, 0, 3] * r[c]) / w
+                        rv[c] = (d[0, 1, c] - d[0, 1, 3] * r[c]) / w
+                else:
+                    for c in range(3):
+                        r[c], ru[c], rv[c] = d[0, 0, c], d[1, 0, c], d[0, 1, c]
+                if it == 0:      # t of the start: Gamma - r along k
+                    ti = ((gamma[i, 0] - r[0]) * kx + (gamma[i, 1] - r[1]) * ky
+                          + (gamma[i, 2] - r[2]) * kz)
+                if it == max_iter:
+                    break
+                bx = -(r[0] - gamma[i, 0] + ti * kx)
+                by = -(r[1] - gamma[i, 1] + ti * ky)
+                bz = -(r[2] - gamma[i, 2] + ti * kz)
+                res = math.sqrt(bx * bx + by * by + bz * bz)
+                # Cramer's rule on the columns r_u, r_v, k
+                c12x = rv[1] * kz - rv[2] * ky
+                c12y = rv[2] * kx - rv[0] * kz
+                c12z = rv[0] * ky - rv[1] * kx
+                det = ru[0] * c12x + ru[1] * c12y + ru[2] * c12z
+                s0 = (bx * c12x + by * c12y + bz * c12z) / det
+                # x1 = c0 . (b x c2), x2 = c0 . (c1 x b)
+                s1 = (ru[0] * (by * kz - bz * ky) + ru[1] * (bz * kx - bx * kz)
+                      + ru[2] * (bx * ky - by * kx)) / det
+                s2 = (ru[0] * (rv[1] * bz - rv[2] * by) + ru[1] * (rv[2] * bx - rv[0] * bz)
+                      + ru[2] * (rv[0] * by - rv[1] * bx)) / det
+                if not (math.isfinite(s0) and math.isfinite(s1) and math.isfinite(s2)):
+                    s0 = s1 = s2 = 0.0
+                nu_, nv_ = u + s0, v + s1
+                out = (nu_ < lo[0] - eu or nv_ < lo[1] - ev
+                       or nu_ > hi[0] + eu or nv_ > hi[1] + ev)
+                if res <= tol and not out:
+                    break
+                u = min(max(nu_, lo[0]), hi[0])
+                v = min(max(nv_, lo[1]), hi[1])
+                ti += s2
+            uv[i, 0], uv[i, 1] = u, v
+            t[i] = ti
+            outside[i] = out
+
+
+def newton_along(surf, gamma: np.ndarray, k: np.ndarray, uv: np.ndarray, tol: float,
+                 max_iter: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(uv, t, outside) after Newton from uv; uv (N, 2) is not modified."""
+    (u0, u1), (v0, v1) = surf.domain
+    p, q = surf.degree
+    uv = np.array(uv, dtype=np.float64, order="C")
+    t = np.empty(len(uv))
+    outside = np.zeros(len(uv), dtype=np.bool_)
+    _kernel(surf.knots_u, surf.knots_v, p, q, np.ascontiguousarray(surf.homogeneous),
+            surf.rational, np.ascontiguousarray(gamma, dtype=np.float64),
+            np.ascontiguousarray(k, dtype=np.float64), np.array([u0, v0]), np.array([u1, v1]),
+            float(tol), int(max_iter), uv, t, outside)
+    return uv, t, outside

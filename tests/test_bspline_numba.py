@@ -1,0 +1,48 @@
+"""The compiled scattered evaluator against its numpy twin (A2.3 vectorised)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from qr3d_slice.bspline import BSplineSurface, basis_derivatives, find_span
+from qr3d_slice.bspline_numba import BLOCK, surface_derivatives
+from test_bspline import example_surface, random_uv, surfaces
+
+
+def numpy_derivatives(surf, u, v, order):
+    """sum_ab N_a^(k)(u) N_b^(l)(v) Pw_ab with the numpy basis functions."""
+    p, q = surf.degree
+    su, sv = find_span(surf.knots_u, p, u), find_span(surf.knots_v, q, v)
+    bu = basis_derivatives(surf.knots_u, p, u, su, order)
+    bv = basis_derivatives(surf.knots_v, q, v, sv, order)
+    iu = su[:, None] - p + np.arange(p + 1)
+    iv = sv[:, None] - q + np.arange(q + 1)
+    local = surf.homogeneous[iu[:, :, None], iv[:, None, :]]
+    return np.einsum("nka,nabd,nlb->nkld", bu, local, bv)
+
+
+@settings(max_examples=40, deadline=None)
+@given(surfaces(), st.integers(0, 3))
+def test_kernel_matches_numpy_basis(surf, order):
+    uv = random_uv(surf, 3 * BLOCK + 7)           # several blocks, one partial
+    p, q = surf.degree
+    got = surface_derivatives(surf.knots_u, surf.knots_v, p, q, surf.homogeneous,
+                              uv[:, 0], uv[:, 1], order)
+    ref = numpy_derivatives(surf, uv[:, 0], uv[:, 1], order)
+    assert got.shape == ref.shape
+    assert np.abs(got - ref).max() <= 1e-12 * (np.abs(ref).max() + 1.0)
+
+
+@pytest.mark.parametrize("order", [2, 3])
+def test_derivatives_beyond_the_degree_are_zero(order):
+    # bilinear: d2/du2 and d2/dv2 vanish, d2/dudv is the twist
+    pts = np.random.default_rng(0).normal(size=(2, 2, 3))
+    surf = BSplineSurface((1, 1), [0, 0, 1, 1], [0, 0, 1, 1], pts)
+    d = surf.derivatives([0.3, 0.7], [0.2, 0.9], order=order)
+    assert np.all(d[:, 2, 0] == 0) and np.all(d[:, 0, 2] == 0)
+    assert np.allclose(d[:, 1, 1], pts[1, 1] - pts[1, 0] - pts[0, 1] + pts[0, 0])
+
+
+def test_empty_input():
+    surf = example_surface("wave")
+    assert surf.derivatives(np.array([]), np.array([]), order=1).shape == (0, 2, 2, 3)
