@@ -13,22 +13,21 @@ this makes them several times faster (see bench/bench_bspline.py).
 The numpy `basis_derivatives` stays the reference: tests hold the two to
 1e-12.  Points run in parallel over the cores in blocks (each block has its
 own scratch arrays), and the result does not depend on the split.  The
-kernel is compiled on first use and cached on disk like the tracer's (see
-`embed/trace_numba`).
+kernel is compiled on first use and cached on disk (see `jit`).
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import prange
+
+from .jit import njit
 
 __all__ = ["surface_derivatives", "point_derivatives", "scratch", "BLOCK"]
 
 BLOCK = 512           # points per parallel block (one set of scratch arrays)
 
-_OPTS = dict(cache=True, nogil=True, error_model="numpy")
-_jit = numba.njit(**_OPTS)
+_jit = njit(nogil=True)
 
 
 @_jit
@@ -131,7 +130,7 @@ def point_derivatives(ku, kv, p, q, pw, u, v, order, work, out):
                 out[k, l, d] = s
 
 
-@numba.njit(parallel=True, **_OPTS)
+@njit(parallel=True, nogil=True)
 def _kernel(ku, kv, p, q, pw, u, v, order, out):
     n = u.shape[0]
     nblocks = (n + BLOCK - 1) // BLOCK

@@ -18,16 +18,16 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import prange
 
 from .bspline_numba import BLOCK, point_derivatives, scratch
+from .jit import njit
 
 __all__ = ["newton_along"]
 
 
-@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+@njit(parallel=True, nogil=True)
 def _kernel(ku, kv, p, q, pw, rational, gamma, k, lo, hi, tol, max_iter, uv, t, outside):
     n = gamma.shape[0]
     kx, ky, kz = k[0], k[1], k[2]

@@ -44,7 +44,7 @@ import numpy as np
 from ..errors import QR3DError
 from ..embed.frame import QRFrame
 from ..embed.grid import CodeGrid
-from ..embed.obscurance import HeightField
+from ..embed.obscurance import HeightField, obscurance
 
 PX_PER_MODULE = 8
 FIELD_STEP = 1 / 8          # modules between height samples
@@ -366,18 +366,6 @@ def classify_modules(mean: np.ndarray) -> np.ndarray:
     return mean < thr
 
 
-def obscurance_fast(points, normals, field: HeightField, *, n_rays: int, d_max: float) -> np.ndarray:
-    """`obscurance.obscurance`, with rho evaluated only for the rays that hit
-    within d_max (rho = 1 for the others): the same W, to rounding."""
-    from ..embed.obscurance import ray_distances, rho
-    d = ray_distances(points, normals, field, n_rays=n_rays, d_max=d_max)
-    near = d <= d_max
-    s = (~near).sum(axis=1).astype(float)
-    r, c = np.nonzero(near)
-    s += np.bincount(r, weights=rho(d[r, c], d_max), minlength=len(d))
-    return s / d.shape[1]
-
-
 def adaptive_obscurance(hit: np.ndarray, nrm: np.ndarray, field: HeightField, *,
                         n_rays: int, d_max: float, tol: float) -> np.ndarray:
     """W per pixel, (H, W) from hits and normals (H, W, 3), NaN = no hit.
@@ -398,7 +386,7 @@ def adaptive_obscurance(hit: np.ndarray, nrm: np.ndarray, field: HeightField, *,
     coarse[np.ix_(rows, cols)] = True
     exact = coarse & ok
     if exact.any():
-        w[exact] = obscurance_fast(hit[exact], nrm[exact], field, n_rays=n_rays, d_max=d_max)
+        w[exact] = obscurance(hit[exact], nrm[exact], field, n_rays=n_rays, d_max=d_max)
     # the coarse cell of every pixel: rows[a] <= r <= rows[a + 1]
     a = np.clip(np.searchsorted(rows, np.arange(nr), side="right") - 1, 0, len(rows) - 2)
     b = np.clip(np.searchsorted(cols, np.arange(nc), side="right") - 1, 0, len(cols) - 2)
@@ -420,7 +408,7 @@ def adaptive_obscurance(hit: np.ndarray, nrm: np.ndarray, field: HeightField, *,
     w[interp] = (wt * np.nan_to_num(wc)).sum(axis=0)[interp]
     rest = ok & ~coarse & ~interp
     if rest.any():
-        w[rest] = obscurance_fast(hit[rest], nrm[rest], field, n_rays=n_rays, d_max=d_max)
+        w[rest] = obscurance(hit[rest], nrm[rest], field, n_rays=n_rays, d_max=d_max)
     return w
 
 

@@ -128,7 +128,7 @@ from functools import cached_property
 import numpy as np
 
 from .halton import cosine_hemisphere, orthonormal_frames
-from .trace_numba import first_hit_numba, trace_frames
+from .trace_numba import first_hit_numba, obscurance_frames, trace_frames
 
 __all__ = [
     "HeightField",
@@ -362,10 +362,13 @@ def obscurance(points, normals, field: HeightField, *, n_rays: int = 64,
 
     points, normals: (N, 3) in the frame of ``field`` (normals need not be
     unit; they orient the hemisphere).  d_max, b: eq. (3).  offset: the rays
-    start at P + offset * n.
+    start at P + offset * n.  The compiled loop applies rho ray by ray
+    (`trace_numba.obscurance_frames`): the mean of `rho` over
+    `ray_distances`, without the (N, n_rays) distances.
     """
-    d = ray_distances(points, normals, field, n_rays=n_rays, d_max=d_max, offset=offset)
-    return rho(d, d_max, b).mean(axis=1)
+    rho(0.0, d_max, b)                          # checks d_max and b
+    return obscurance_frames(field, *_halton_frames(points, normals, n_rays, offset),
+                             float(d_max), float(b))
 
 
 def obscurance_bruteforce(points, normals, field: HeightField, *, n_rays: int = 64,

@@ -39,52 +39,27 @@ built inside the loop from the points' frames (`trace_frames`), not stored.
 Rays run in parallel over the cores (``prange`` over the points, 64 rays
 each); a ray's work does not depend on the others'.
 
-Compilation: the kernels are compiled on first use and cached on disk
-(``cache=True``: in ``__pycache__`` beside this file, or numba's user-wide
-cache directory if that is not writable; NUMBA_CACHE_DIR overrides both).
+Compilation: see `qr3d_slice.jit` (compiled on first use, cached on disk).
 Every call passes the same argument types (contiguous float64 arrays,
-float64 scalars), so one signature is compiled, once per installation (a
-few seconds; loading it from the cache takes ~0.2 s).
-``error_model="numpy"``: a float division by zero gives inf/NaN (as in
-numpy) instead of raising, and costs no check per division.
+float64 scalars), so one signature is compiled, once per installation.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import prange
 
-__all__ = ["first_hit_numba", "trace_frames", "field_tables"]
+from ..jit import njit as _njit
+
+__all__ = ["first_hit_numba", "trace_frames", "obscurance_frames", "field_tables"]
 
 _ROUNDS_RISING = 1  # reach-bound rounds before a rising ray walks (3 for the others)
 _REFRESH = 16     # a rising ray re-does its reach bound every _REFRESH cells
 _BIG = 1e300      # "never" for a crossing parameter on an axis the ray does not move along
 _EPS = 1e-10      # tolerance of a root at the ends of its cell interval (as in first_hit)
 _SLACK = 1e-12    # relative slack of the "gets below the cell's highest corner" test
-
-
-
-def _njit(**options):
-    """numba.njit(cache=True, fastmath=False, error_model="numpy", **options).
-
-    numba picks the cache directory when the function is decorated (at
-    import): NUMBA_CACHE_DIR, else __pycache__ beside this file, else its
-    user-wide cache directory, silently taking the next one that is
-    writable; with none it raises.  Then the kernels are compiled in every
-    process instead (seconds, not a failure).
-    """
-    options = dict(fastmath=False, error_model="numpy", **options)
-
-    def decorate(func):
-        try:
-            return numba.njit(cache=True, **options)(func)
-        except RuntimeError:  # "cannot cache function ...: no locator available"
-            return numba.njit(cache=False, **options)(func)
-
-    return decorate
 
 
 
@@ -302,27 +277,48 @@ def _ray(coef, ctest, levels, ogx, ogy, oz, gdx, gdy, dz, t_max):
                     return np.inf
 
 
+@_njit(inline="always", nogil=True)
+def _frame_ray(coef, ctest, levels, inv, x0, y0, org, tt, bb, nn, loc, i, j, t_max):
+    """First hit of ray j of point i: org[i] + t dir, dir = loc[j] in the
+    frame tt, bb, nn [i], computed as `obscurance._halton_rays` does (same
+    operations, same order, no FMA: the same directions to the bit)."""
+    lx, ly, lz = loc[j, 0], loc[j, 1], loc[j, 2]
+    vx = lx * tt[i, 0] + ly * bb[i, 0] + lz * nn[i, 0]
+    vy = lx * tt[i, 1] + ly * bb[i, 1] + lz * nn[i, 1]
+    vz = lx * tt[i, 2] + ly * bb[i, 2] + lz * nn[i, 2]
+    return _ray(coef, ctest, levels, (org[i, 0] - x0) * inv, (org[i, 1] - y0) * inv, org[i, 2],
+                vx * inv, vy * inv, vz, t_max)
+
+
 @_njit(parallel=True)  # = numba.njit(parallel=True, cache=True, fastmath=False, ...)
 def _trace_kernel(coef, ctest, levels, x0, y0, dx, org, tt, bb, nn, loc, t_max, out):
-    """out[i, j] = first hit of the ray org[i] + t dir, dir = (loc[j] in the frame tt, bb, nn [i]).
+    """out[i, j] = first hit of ray j of point i (`_frame_ray`).
 
-    The Halton rays of eq. (4) with loc the local pattern, computed as
-    `obscurance._halton_rays` does (same operations, same order, no FMA:
-    the same directions to the bit); general rays with tt = dirs, bb = nn
-    = 0, loc = [[1, 0, 0]].
+    The Halton rays of eq. (4) with loc the local pattern; general rays
+    with tt = dirs, bb = nn = 0, loc = [[1, 0, 0]].
     """
     inv = 1.0 / dx
+    for i in prange(org.shape[0]):
+        for j in range(loc.shape[0]):
+            out[i, j] = _frame_ray(coef, ctest, levels, inv, x0, y0, org, tt, bb, nn, loc, i, j, t_max)
+
+
+@_njit(parallel=True)
+def _obscurance_kernel(coef, ctest, levels, x0, y0, dx, org, tt, bb, nn, loc, d_max, b, out):
+    """out[i] = W of point i, eq. (4): the mean over its rays of rho(d), eq. (3)
+    (`obscurance.rho`, the same operations), without storing the distances."""
+    inv = 1.0 / dx
+    a = (math.sqrt((1.0 + b) / b) - 1.0) / d_max
     n_rays = loc.shape[0]
     for i in prange(org.shape[0]):
-        ogx = (org[i, 0] - x0) * inv
-        ogy = (org[i, 1] - y0) * inv
-        oz = org[i, 2]
+        s = 0.0
         for j in range(n_rays):
-            lx, ly, lz = loc[j, 0], loc[j, 1], loc[j, 2]
-            vx = lx * tt[i, 0] + ly * bb[i, 0] + lz * nn[i, 0]
-            vy = lx * tt[i, 1] + ly * bb[i, 1] + lz * nn[i, 1]
-            vz = lx * tt[i, 2] + ly * bb[i, 2] + lz * nn[i, 2]
-            out[i, j] = _ray(coef, ctest, levels, ogx, ogy, oz, vx * inv, vy * inv, vz, t_max)
+            d = _frame_ray(coef, ctest, levels, inv, x0, y0, org, tt, bb, nn, loc, i, j, d_max)
+            if d <= d_max:
+                s += min(max(1.0 - ((1.0 + b) / (a * d + 1.0) ** 2 - b), 0.0), 1.0)
+            else:
+                s += 1.0
+        out[i] = s / n_rays
 
 
 # --------------------------------------------------------------------------
@@ -346,6 +342,20 @@ def trace_frames(field, origins, tt, bb, nn, local, t_max: float) -> np.ndarray:
         return out
     _trace_kernel(coef, ctest, levels, float(field.x0), float(field.y0), float(field.dx),
                   org, _f64(tt), _f64(bb), _f64(nn), loc, float(t_max), out)
+    return out
+
+
+def obscurance_frames(field, origins, tt, bb, nn, local, d_max: float, b: float) -> np.ndarray:
+    """W of each point from its rays (as `trace_frames`), rho of eq. (3) with
+    d_max and b applied per ray inside the loop: (N,).  Not checked."""
+    org = _f64(origins)
+    loc = _f64(local)
+    coef, ctest, levels = field_tables(field)
+    if org.shape[0] == 0 or not np.isfinite(ctest).any():
+        return np.ones(org.shape[0])      # nothing to hit: every rho is 1
+    out = np.empty(org.shape[0])
+    _obscurance_kernel(coef, ctest, levels, float(field.x0), float(field.y0), float(field.dx),
+                       org, _f64(tt), _f64(bb), _f64(nn), loc, float(d_max), float(b), out)
     return out
 
 

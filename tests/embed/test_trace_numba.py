@@ -6,9 +6,6 @@ NaN holes and grooved code patches; the same Halton rays to the bit; one
 compiled signature, cached on disk."""
 
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -191,6 +188,24 @@ def test_default_tracer_builds_the_same_rays_to_the_bit():
     assert np.isfinite(d).mean() > 0.2
 
 
+@pytest.mark.parametrize("d_max, holes", [(0.6, 0.0), (3.0, 0.05), (1000.0, 0.0)])
+def test_obscurance_applies_rho_per_ray_as_the_mean_of_rho(d_max, holes):
+    # obscurance's compiled loop sums rho ray by ray; the reference takes the
+    # distances out first and applies obscurance.rho in numpy
+    f = grooved_field(2.4)[0]
+    if holes:
+        f = HeightField(f.x0, f.y0, f.dx, np.where(
+            np.random.default_rng(3).random(f.heights.shape) < holes, np.nan, f.heights))
+    rng = np.random.default_rng(4)
+    P = np.c_[rng.uniform(-4, 4, (300, 2)), np.zeros(300)]
+    P[:, 2] = np.nan_to_num(f.height(P[:, 0], P[:, 1]))
+    N = np.c_[rng.normal(0, 0.3, (300, 2)), np.ones(300)]
+    w = obscurance(P, N, f, d_max=d_max, b=0.2)
+    ref = rho(ray_distances(P, N, f, d_max=d_max), d_max, 0.2).mean(axis=1)
+    np.testing.assert_allclose(w, ref, rtol=0, atol=1e-12)
+    assert w.min() < 0.8 and np.ptp(w) > 0.1          # walls near some points, open sky at others
+
+
 def test_edge_cases():
     f = random_field(1)
     empty = np.zeros((0, 3))
@@ -256,22 +271,3 @@ def test_numpy_tracer_is_still_available_and_chosen_explicitly(monkeypatch):
     assert not calls
     ray_distances(P, UP, f, d_max=3.6, tracer=first_hit)
     assert calls
-
-
-def test_no_writable_cache_directory_compiles_instead():
-    # with no cache directory numba cannot cache at all (it raises when the
-    # function is decorated): the module then compiles in every process
-    code = ("import numpy as np\n"
-            "from qr3d_slice.embed import trace_numba as tn\n"
-            "from qr3d_slice.embed.obscurance import HeightField, first_hit_numba\n"
-            "f = HeightField(0, 0, 0.1, np.zeros((12, 12)))\n"
-            "t = first_hit_numba(f, [[0.2, 0.2, 0.5]], [[0.6, 0.0, -0.8]], 2.0)\n"
-            "print(type(tn._trace_kernel._cache).__name__, repr(float(t[0])))\n")
-    env = dict(os.environ, NUMBA_CACHE_LOCATOR_CLASSES="ZipCacheLocator")
-    env.pop("NUMBA_CACHE_DIR", None)
-    root = Path(__file__).resolve().parents[2]
-    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True,
-                         text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    kind, t = out.stdout.split()
-    assert kind == "NullCache" and float(t) == pytest.approx(0.625, abs=1e-12)
