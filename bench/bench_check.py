@@ -3,8 +3,12 @@
 Each run is a fresh process (imports and numba's cache loads included), so
 the figure is what the issue's "<= 3 s" is about.  The first run warms the
 numba cache (a fresh install compiles the kernels once, ~10 s) and is
-reported separately.  Beside it, in the same run, the floor no check can go
-below: a process that only imports what the check imports.
+reported separately.  Beside it, in the same run, interleaved with the
+checks: the floor no check can go below (a process that only imports what
+the check imports), and a fixed pure-Python loop whose time says how busy
+the shared host was at that moment.  A check's time scaled by the loop's
+best time over its time next to that check estimates the check on a quiet
+host.
 
 Run by hand: python bench/bench_check.py [runs]
 """
@@ -21,6 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CHECK = [sys.executable, "-m", "qr3d_slice.cli", "check", str(ROOT / "examples" / "wave.json")]
 IMPORTS = [sys.executable, "-c", "import qr3d_slice.cli, qr3d_slice.check.render, "
            "qr3d_slice.check.decode, qr3d_slice.embed.pipeline, cv2, numba"]
+LOOP = [sys.executable, "-c", "s = 0\nfor i in range(10_000_000): s += i"]
 
 
 def timed(cmd) -> tuple[float, str]:
@@ -44,17 +49,20 @@ def main() -> None:
     runs = int(sys.argv[1]) if len(sys.argv) > 1 else 5
     first, out = timed(CHECK)
     print(f"first run (numba cache warm-up if the install is fresh): {first:.2f} s")
-    walls, floors = [], []
+    walls, floors, loops = [], [], []
     for _ in range(runs):
+        loops.append(timed(LOOP)[0])
         w, out = timed(CHECK)
         walls.append(w)
-        print(f"  check {w:.2f} s ({stages(out)})")
         floors.append(timed(IMPORTS)[0])
-    walls.sort()
-    floors.sort()
-    med, fmed = walls[len(walls) // 2], floors[len(floors) // 2]
-    print(f"check of the wave: min {walls[0]:.2f} s, median {med:.2f} s, max {walls[-1]:.2f} s "
+        print(f"  check {w:.2f} s ({stages(out)}); reference loop {loops[-1]:.2f} s")
+    quiet = sorted(w * min(loops) / lp for w, lp in zip(walls, loops))
+    med = sorted(walls)[runs // 2]
+    fmed = sorted(floors)[runs // 2]
+    print(f"check of the wave: min {min(walls):.2f} s, median {med:.2f} s, max {max(walls):.2f} s "
           f"over {runs} runs (target 3 s: median at {med / 3.0:.0%})")
+    print(f"scaled to a quiet host (reference loop {min(loops):.2f} s): median {quiet[runs // 2]:.2f} s, "
+          f"max {quiet[-1]:.2f} s")
     print(f"imports alone: median {fmed:.2f} s; the check's own work {med - fmed:.2f} s")
 
 
