@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import BSpline, NdBSpline
 
-from qr3d_slice.bspline import BSplineSurface, basis_derivatives, find_span
+from qr3d_slice.bspline import BSplineSurface, local_basis
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -51,15 +51,10 @@ def main() -> None:
           f"max diff {err:.1e} mm")
 
     def numpy_twin():
-        p, q = surf.degree
         out = []
         for s in range(0, n, 1 << 15):      # blocks bound the (N, 4, 4, 4) gather
             uu, vv = u[s:s + (1 << 15)], v[s:s + (1 << 15)]
-            su, sv = find_span(surf.knots_u, p, uu), find_span(surf.knots_v, q, vv)
-            bu = basis_derivatives(surf.knots_u, p, uu, su, 1)
-            bv = basis_derivatives(surf.knots_v, q, vv, sv, 1)
-            iu = su[:, None] - p + np.arange(p + 1)
-            iv = sv[:, None] - q + np.arange(q + 1)
+            bu, bv, iu, iv = local_basis(surf, uu, vv, 1)
             local = surf.homogeneous[iu[:, :, None], iv[:, None, :]]
             out.append(np.einsum("nka,nabd,nlb->nkld", bu, local, bv, optimize=True))
         return np.concatenate(out)

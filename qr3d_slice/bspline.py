@@ -391,6 +391,18 @@ def _rational_derivatives(skl: np.ndarray) -> np.ndarray:
     return out
 
 
+def local_basis(surf: BSplineSurface, u: np.ndarray, v: np.ndarray, order: int):
+    """The non-zero basis functions at scattered (u, v) and where they sit in
+    the net: bu (N, order+1, p+1), bv (N, order+1, q+1), row indices iu
+    (N, p+1), column indices iv (N, q+1) (numpy; `bspline_numba` is the
+    compiled per-point twin)."""
+    p, q = surf.degree
+    su, sv = find_span(surf.knots_u, p, u), find_span(surf.knots_v, q, v)
+    bu = basis_derivatives(surf.knots_u, p, u, su, order)
+    bv = basis_derivatives(surf.knots_v, q, v, sv, order)
+    return bu, bv, su[:, None] - p + np.arange(p + 1), sv[:, None] - q + np.arange(q + 1)
+
+
 def basis_rows(surf: BSplineSurface, u, v, order: int = 0):
     """Sparse (N, nu*nv) matrices of the surface's (rational) basis R_ij at
     scattered (u, v), and with order=1 also dR/du and dR/dv.
@@ -404,11 +416,7 @@ def basis_rows(surf: BSplineSurface, u, v, order: int = 0):
     v = np.atleast_1d(np.asarray(v, float))
     p, q = surf.degree
     nu, nv = surf.shape
-    su, sv = find_span(surf.knots_u, p, u), find_span(surf.knots_v, q, v)
-    bu = basis_derivatives(surf.knots_u, p, u, su, order)
-    bv = basis_derivatives(surf.knots_v, q, v, sv, order)
-    iu = su[:, None] - p + np.arange(p + 1)
-    iv = sv[:, None] - q + np.arange(q + 1)
+    bu, bv, iu, iv = local_basis(surf, u, v, order)
     cols = (iu[:, :, None] * nv + iv[:, None, :]).reshape(len(u), -1)
     w = (surf.weights if surf.rational else np.ones(surf.shape))[iu[:, :, None], iv[:, None, :]]
     n00 = np.einsum("na,nb->nab", bu[:, 0], bv[:, 0]) * w

@@ -4,21 +4,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from qr3d_slice.bspline import BSplineSurface, basis_derivatives, find_span
+from qr3d_slice.bspline import BSplineSurface, local_basis
 from qr3d_slice.bspline_numba import BLOCK, surface_derivatives
 from test_bspline import example_surface, random_uv, surfaces
 
 
 def numpy_derivatives(surf, u, v, order):
     """sum_ab N_a^(k)(u) N_b^(l)(v) Pw_ab with the numpy basis functions."""
-    p, q = surf.degree
-    su, sv = find_span(surf.knots_u, p, u), find_span(surf.knots_v, q, v)
-    bu = basis_derivatives(surf.knots_u, p, u, su, order)
-    bv = basis_derivatives(surf.knots_v, q, v, sv, order)
-    iu = su[:, None] - p + np.arange(p + 1)
-    iv = sv[:, None] - q + np.arange(q + 1)
-    local = surf.homogeneous[iu[:, :, None], iv[:, None, :]]
-    return np.einsum("nka,nabd,nlb->nkld", bu, local, bv)
+    bu, bv, iu, iv = local_basis(surf, u, v, order)
+    return np.einsum("nka,nabd,nlb->nkld", bu, surf.homogeneous[iu[:, :, None], iv[:, None, :]], bv)
 
 
 @settings(max_examples=40, deadline=None)
