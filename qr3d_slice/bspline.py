@@ -427,9 +427,12 @@ def basis_rows(surf: BSplineSurface, u, v, order: int = 0):
             nd = np.einsum("na,nb->nab", nu_k, nv_k) * w
             wd = nd.sum(axis=(1, 2))
             mats.append((nd - mats[0] * wd[:, None, None]) / big_w[:, None, None])
-    rows = np.repeat(np.arange(len(u)), (p + 1) * (q + 1))
-    out = [csr_matrix((m.reshape(-1), (rows, cols.reshape(-1))), shape=(len(u), nu * nv))
+    # each row's (p+1)(q+1) columns are distinct and ascending: CSR as it is
+    indptr = np.arange(len(u) + 1) * ((p + 1) * (q + 1))
+    out = [csr_matrix((m.reshape(-1), cols.reshape(-1), indptr), shape=(len(u), nu * nv))
            for m in mats]
+    for m in out:
+        m.has_sorted_indices = True
     return out[0] if order == 0 else tuple(out)
 
 

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .bspline import BSplineSurface, basis_derivatives, find_span
+from .bspline import BSplineSurface
+from .bspline_numba import surface_derivatives
 from .errors import QR3DError
 from .part import Closed, CompositeSurface, Part, Slab, surface_patches
 from .projection import closest_point
@@ -29,6 +30,7 @@ from .projection import closest_point
 MAX_AT_DISTANCE_MM = 1.0
 EDGE_TOL_FACTOR = 1e-6          # x the bounding-box diagonal of all control points
 MAX_GRID = 400_000              # samples per patch for the area / normal checks
+_ONE_COLUMN = np.array([0.0, 1.0])  # the knots of degree 0, one basis function: a curve as a net
 
 
 # ---------------------------------------------------------------- sampling
@@ -89,11 +91,10 @@ class Edge:
     def derivs(self, t: np.ndarray):
         """Points, first and second derivatives along the running parameter,
         from the boundary curve's own control row (cheaper than the surface)."""
-        p, knots = self.p, self.knots
-        span = find_span(knots, p, t)
-        b = basis_derivatives(knots, p, t, span, 2)               # (N, 3, p+1)
-        local = self.row[span[:, None] - p + np.arange(p + 1)]     # (N, p+1, 4)
-        d = np.einsum("nkr,nrd->nkd", b, local)                  # (N, 3, 4)
+        # the compiled evaluator, on the row as a net of degree (p, 0): one column
+        t = np.asarray(t, dtype=float)
+        d = surface_derivatives(self.knots, _ONE_COLUMN, self.p, 0, self.row[:, None, :],
+                                t, np.zeros_like(t), 2)[:, :, 0, :]   # (N, 3, 4)
         a, w = d[..., :3], d[..., 3:]
         c0 = a[:, 0] / w[:, 0]
         c1 = (a[:, 1] - w[:, 1] * c0) / w[:, 0]

@@ -272,7 +272,7 @@ def scene_for_part(part, *, progress: Callable[[str], None] | None = None,
         from ..embed.pipeline import embed
         from ..embed.report import report_dict
         emb = embed(part, progress=progress, **(embed_kwargs or {}))
-        rep = report_dict(emb, q.ob_lim, q.local_offsets, part.name)
+        rep = report_dict(emb, q.ob_lim, q.local_offsets, part.name, points=False)
         return scene_from_embedding(emb, q.data, name=part.name, report=rep), emb
     e = q.embedded
     frame = _frame_of(e)

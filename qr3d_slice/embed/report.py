@@ -18,9 +18,11 @@ from .pipeline import Embedding
 PX_PER_MODULE = 10
 
 
-def report_dict(emb: Embedding, ob_lim: float, n_offmax: int, name: str) -> dict:
+def report_dict(emb: Embedding, ob_lim: float, n_offmax: int, name: str, *,
+                points: bool = True) -> dict:
+    """The run's figures; with points, W and depth of every offset point too."""
     gr = emb.grooves
-    return {
+    rep = {
         "model": name,
         "modules": f"{emb.grid.n}x{emb.grid.n}",
         "module_mm": emb.grid.module_mm,
@@ -37,10 +39,12 @@ def report_dict(emb: Embedding, ob_lim: float, n_offmax: int, name: str) -> dict
         "min_material_left_mm": None if not np.isfinite(gr.min_thickness) else gr.min_thickness,
         "normal_turn_deg": round(emb.knots.normal_turn_deg, 2),
         "warnings": list(emb.warnings),
-        "points": [{"x": round(float(x), 4), "y": round(float(y), 4), "w": round(float(w), 4),
-                    "depth_mm": round(float(-z), 4)}
-                   for (x, y), w, z in zip(gr.planar, gr.w, gr.points[:, 2])],
     }
+    if points:
+        rep["points"] = [{"x": round(float(x), 4), "y": round(float(y), 4), "w": round(float(w), 4),
+                          "depth_mm": round(float(-z), 4)}
+                         for (x, y), w, z in zip(gr.planar, gr.w, gr.points[:, 2])]
+    return rep
 
 
 def table1(rep: dict) -> str:
