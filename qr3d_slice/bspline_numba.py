@@ -1,12 +1,12 @@
 """Scattered surface derivatives, compiled with numba: the hot path of Newton.
 
-`surface_derivatives(ku, kv, p, q, pw, u, v, order)` is, per point, what
-`BSplineSurface._derivs_block` did with numpy: the non-zero basis functions
-and their derivatives in u and in v (A2.3 of The NURBS Book), then the
-(p+1) x (q+1) control points they weigh, contracted first along u and then
-along v.  In numpy that is some thirty array passes over small (N, p+1)
-slices and an (N, p+1, q+1, 4) gather; compiled, a point is one pass over
-its 16 control points and 4 short basis rows, in registers and L1.  The
+`surface_derivatives(ku, kv, p, q, pw, u, v, order)` computes per point
+what `bspline.local_basis` and a gather of the net do with numpy: the
+non-zero basis functions and their derivatives in u and in v (A2.3 of The
+NURBS Book), then the (p+1) x (q+1) control points they weigh, contracted
+first along u and then along v.  In numpy that is some thirty array passes
+over small (N, p+1) slices and an (N, p+1, q+1, 4) gather; compiled, a point
+is one pass over its 16 control points and 4 short basis rows.  The
 projections (Newton steps of eq. 1) evaluate millions of such points, and
 this makes them several times faster (see bench/bench_bspline.py).
 

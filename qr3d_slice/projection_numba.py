@@ -3,11 +3,11 @@
 `newton_along(...)` is the iteration `projection.project_along` runs: solve
 r(u, v) = Gamma - t k by Newton on the 3x3 system [r_u  r_v  k] (du, dv, dt)
 = -(r - Gamma + t k), each point on its own until its residual is below tol.
-Written over numpy arrays it spent most of its time on per-iteration array
+Written over numpy arrays, the iteration spent most of its time on array
 passes over the points still moving; compiled, a point's iterations run in
 registers with its derivatives from `bspline_numba.point_derivatives`.
 
-Per point and iteration, exactly as the numpy version did:
+Per point and iteration:
 - a singular system (a tangent vanishing at a pole) takes no step;
 - an iterate that leaves the domain (beyond 1e-9 of its range) marks the
   point outside; it is clamped and iterates on, in case it comes back;
