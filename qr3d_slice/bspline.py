@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from math import comb, factorial
+from math import factorial
 
 import numpy as np
 
@@ -230,14 +230,14 @@ class BSplineSurface:
         (`bspline_numba`); `basis_derivatives` below is its numpy twin and
         the reference the tests hold it to.
         """
-        from .bspline_numba import surface_derivatives  # numba: imported on first use
+        from .bspline_numba import rational_derivatives, surface_derivatives  # numba: on first use
 
         u = np.atleast_1d(np.asarray(u, dtype=float)).ravel()
         v = np.atleast_1d(np.asarray(v, dtype=float)).ravel()
         u, v = np.broadcast_arrays(u, v)
         p, q = self.degree
         skl = surface_derivatives(self.knots_u, self.knots_v, p, q, self.homogeneous, u, v, order)
-        return _rational_derivatives(skl) if self.rational else skl[..., :3]
+        return rational_derivatives(skl) if self.rational else skl[..., :3]
 
     def evaluate(self, u, v) -> np.ndarray:
         """Points r(u, v) at scattered parameters: (N, 3)."""
@@ -251,8 +251,10 @@ class BSplineSurface:
         skl = np.einsum("kia,abd,ljb->ijkld", bu, self.homogeneous, bv, optimize=True)
         if not self.rational:
             return skl[..., :3]
+        from .bspline_numba import rational_derivatives  # numba: imported on first use
+
         sh = skl.shape
-        flat = _rational_derivatives(skl.reshape(-1, *sh[2:]))
+        flat = rational_derivatives(skl.reshape(-1, *sh[2:]))
         return flat.reshape(sh[0], sh[1], order + 1, order + 1, 3)
 
     def grid(self, us, vs) -> np.ndarray:
@@ -371,24 +373,6 @@ def _cut_slices(knots: np.ndarray, p: int, cuts: list[float]):
     pieces.append((np.concatenate([[knots[start_knot]] if start_knot else [], knots[start_knot:]]),
                    slice(start_ctrl, None)))
     return pieces
-
-
-def _rational_derivatives(skl: np.ndarray) -> np.ndarray:
-    """Derivatives of x/w from those of (x, w): A4.4 of The NURBS Book."""
-    d = skl.shape[1] - 1
-    a, w = skl[..., :3], skl[..., 3]
-    out = np.zeros(a.shape)
-    for k in range(d + 1):
-        for l in range(d + 1 - k):
-            s = a[:, k, l].copy()
-            for j in range(1, l + 1):
-                s -= comb(l, j) * w[:, 0, j, None] * out[:, k, l - j]
-            for i in range(1, k + 1):
-                s -= comb(k, i) * w[:, i, 0, None] * out[:, k - i, l]
-                for j in range(1, l + 1):
-                    s -= comb(k, i) * comb(l, j) * w[:, i, j, None] * out[:, k - i, l - j]
-            out[:, k, l] = s / w[:, 0, 0, None]
-    return out
 
 
 def local_basis(surf: BSplineSurface, u: np.ndarray, v: np.ndarray, order: int):
