@@ -20,6 +20,8 @@ from math import factorial
 
 import numpy as np
 
+from .bspline_numba import rational_derivatives, surface_derivatives
+
 
 # --------------------------------------------------------------------------
 # 1-D basis functions
@@ -230,8 +232,6 @@ class BSplineSurface:
         (`bspline_numba`); `basis_derivatives` below is its numpy twin and
         the reference the tests hold it to.
         """
-        from .bspline_numba import rational_derivatives, surface_derivatives  # numba: on first use
-
         u = np.atleast_1d(np.asarray(u, dtype=float)).ravel()
         v = np.atleast_1d(np.asarray(v, dtype=float)).ravel()
         u, v = np.broadcast_arrays(u, v)
@@ -251,8 +251,6 @@ class BSplineSurface:
         skl = np.einsum("kia,abd,ljb->ijkld", bu, self.homogeneous, bv, optimize=True)
         if not self.rational:
             return skl[..., :3]
-        from .bspline_numba import rational_derivatives  # numba: imported on first use
-
         sh = skl.shape
         flat = rational_derivatives(skl.reshape(-1, *sh[2:]))
         return flat.reshape(sh[0], sh[1], order + 1, order + 1, 3)

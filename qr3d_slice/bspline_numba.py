@@ -23,7 +23,8 @@ from numba import prange
 
 from .jit import njit
 
-__all__ = ["surface_derivatives", "rational_derivatives", "point_derivatives", "scratch", "BLOCK"]
+__all__ = ["surface_derivatives", "rational_derivatives", "point_derivatives",
+           "point_rational", "binomials", "scratch", "BLOCK"]
 
 BLOCK = 512           # points per parallel block (one set of scratch arrays)
 
@@ -153,34 +154,43 @@ def surface_derivatives(ku: np.ndarray, kv: np.ndarray, p: int, q: int, pw: np.n
     return out
 
 
+@_jit
+def point_rational(skl, binom, out):
+    """out[k, l] = d^(k+l)/du^k dv^l of x / w from skl[k, l] = those of
+    (x, w), for k + l < len(skl) (A4.4 of The NURBS Book; binom[a, b] =
+    a choose b).  Entries above that order are left as they are."""
+    d1 = skl.shape[0]
+    w00 = skl[0, 0, 3]
+    for k in range(d1):
+        for l in range(d1 - k):
+            for c in range(3):
+                s = skl[k, l, c]
+                for j in range(1, l + 1):
+                    s -= binom[l, j] * skl[0, j, 3] * out[k, l - j, c]
+                for ii in range(1, k + 1):
+                    s -= binom[k, ii] * skl[ii, 0, 3] * out[k - ii, l, c]
+                    for j in range(1, l + 1):
+                        s -= binom[k, ii] * binom[l, j] * skl[ii, j, 3] * out[k - ii, l - j, c]
+                out[k, l, c] = s / w00
+
+
 @njit(parallel=True, nogil=True)
 def _rational_kernel(skl, binom, out):
-    """A4.4 of The NURBS Book, per point: out[i, k, l] from skl[i] and the
-    lower derivatives already in out[i]."""
-    d1 = skl.shape[1]
     for i in prange(skl.shape[0]):
-        w00 = skl[i, 0, 0, 3]
-        for k in range(d1):
-            for l in range(d1 - k):
-                for c in range(3):
-                    s = skl[i, k, l, c]
-                    for j in range(1, l + 1):
-                        s -= binom[l, j] * skl[i, 0, j, 3] * out[i, k, l - j, c]
-                    for ii in range(1, k + 1):
-                        s -= binom[k, ii] * skl[i, ii, 0, 3] * out[i, k - ii, l, c]
-                        for j in range(1, l + 1):
-                            s -= binom[k, ii] * binom[l, j] * skl[i, ii, j, 3] * out[i, k - ii, l - j, c]
-                    out[i, k, l, c] = s / w00
+        point_rational(skl[i], binom, out[i])
+
+
+def binomials(n: int) -> np.ndarray:
+    """binom[a, b] = a choose b for a, b < n."""
+    from math import comb
+
+    return np.array([[comb(a, b) for b in range(n)] for a in range(n)], dtype=np.float64)
 
 
 def rational_derivatives(skl: np.ndarray) -> np.ndarray:
     """Derivatives of x/w from those of (x, w), (N, d+1, d+1, 4) -> (N, d+1, d+1, 3):
     [:, k, l] for k + l <= d, zero above."""
-    from math import comb
-
     skl = np.ascontiguousarray(skl, dtype=np.float64)
-    d1 = skl.shape[1]
-    binom = np.array([[comb(a, b) for b in range(d1)] for a in range(d1)], dtype=np.float64)
     out = np.zeros(skl.shape[:3] + (3,))
-    _rational_kernel(skl, binom, out)
+    _rational_kernel(skl, binomials(skl.shape[1]), out)
     return out

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .bspline import BSplineSurface
-from .bspline_numba import surface_derivatives
+from .bspline_numba import rational_derivatives, surface_derivatives
 from .errors import QR3DError
 from .part import Closed, CompositeSurface, Part, Slab, surface_patches
 from .projection import closest_point
@@ -94,12 +94,9 @@ class Edge:
         # the compiled evaluator, on the row as a net of degree (p, 0): one column
         t = np.asarray(t, dtype=float)
         d = surface_derivatives(self.knots, _ONE_COLUMN, self.p, 0, self.row[:, None, :],
-                                t, np.zeros_like(t), 2)[:, :, 0, :]   # (N, 3, 4)
-        a, w = d[..., :3], d[..., 3:]
-        c0 = a[:, 0] / w[:, 0]
-        c1 = (a[:, 1] - w[:, 1] * c0) / w[:, 0]
-        c2 = (a[:, 2] - 2 * w[:, 1] * c1 - w[:, 2] * c0) / w[:, 0]
-        return c0, c1, c2
+                                t, np.zeros_like(t), 2)
+        c = rational_derivatives(d)[:, :, 0]                       # (N, 3, 3)
+        return c[:, 0], c[:, 1], c[:, 2]
 
     def __post_init__(self):
         s = self.surf

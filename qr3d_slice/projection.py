@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .bspline import BSplineSurface
+from .projection_numba import newton_along
 
 
 class ProjectionError(ValueError):
@@ -196,16 +197,15 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
         uv = _start(surf, gamma @ plane, plane)
     else:
         uv = np.array(uv0, dtype=float).reshape(-1, 2).copy()
-    uv, t, failed = _newton_along(surf, gamma, k, uv, tol, max_iter)
+    uv, t, p, failed = _newton_along(surf, gamma, k, uv, tol, max_iter)
     for nth in range(1 if uv0 is not None else 2, 4 if retry else 0):
         if not failed.any():
             break
         idx = np.flatnonzero(failed)
-        uv_r, t_r, f_r = _newton_along(surf, gamma[idx], k, _start(
+        uv_r, t_r, p_r, f_r = _newton_along(surf, gamma[idx], k, _start(
             surf, gamma[idx] @ plane, plane, nth=nth - 1), tol, max_iter)
-        ok = ~f_r
-        uv[idx[ok]], t[idx[ok]], failed[idx[ok]] = uv_r[ok], t_r[ok], False
-    p = surf.evaluate(uv[:, 0], uv[:, 1])
+        ok = idx[~f_r]
+        uv[ok], t[ok], p[ok], failed[ok] = uv_r[~f_r], t_r[~f_r], p_r[~f_r], False
     if failed.any() and not strict:
         uv[failed], t[failed], p[failed] = np.nan, np.nan, np.nan
     elif failed.any():
@@ -218,11 +218,9 @@ def project_along(surf: BSplineSurface, gamma, k, uv0=None, *, tol: float = 1e-1
 
 
 def _newton_along(surf, gamma, k, uv, tol, max_iter):
-    """Newton for eq. (1) from uv (compiled, `projection_numba`); (uv, t, failed)."""
-    from .projection_numba import newton_along  # numba: imported on first use
-
-    uv, t, outside = newton_along(surf, gamma, k, uv, tol, max_iter)
-    p = surf.evaluate(uv[:, 0], uv[:, 1])
+    """Newton for eq. (1) from uv (compiled, `projection_numba`): (uv, t,
+    point, failed)."""
+    uv, t, outside, p = newton_along(surf, gamma, k, uv, tol, max_iter)
     resid = np.linalg.norm(p - gamma + t[:, None] * k, axis=1)
     failed = (resid > max(1e3 * tol, 1e-9 * surf.scale)) | outside
-    return uv, t, failed
+    return uv, t, p, failed

@@ -21,14 +21,15 @@ import math
 import numpy as np
 from numba import prange
 
-from .bspline_numba import BLOCK, point_derivatives, scratch
+from .bspline_numba import BLOCK, binomials, point_derivatives, point_rational, scratch
 from .jit import njit
 
 __all__ = ["newton_along"]
 
 
 @njit(parallel=True, nogil=True)
-def _kernel(ku, kv, p, q, pw, rational, gamma, k, lo, hi, tol, max_iter, uv, t, outside):
+def _kernel(ku, kv, p, q, pw, rational, binom, gamma, k, lo, hi, tol, max_iter, uv, t, outside,
+            point):
     n = gamma.shape[0]
     kx, ky, kz = k[0], k[1], k[2]
     eu = 1e-9 * (hi[0] - lo[0])
@@ -37,24 +38,18 @@ def _kernel(ku, kv, p, q, pw, rational, gamma, k, lo, hi, tol, max_iter, uv, t, 
     for blk in prange(nblocks):
         work = scratch(p, q, 1, 4)
         d = np.empty((2, 2, 4))
-        r = np.empty(3)
-        ru = np.empty(3)
-        rv = np.empty(3)
+        dr = np.zeros((2, 2, 3))     # r, r_u, r_v at [0, 0], [1, 0], [0, 1]
         for i in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
             u, v = uv[i, 0], uv[i, 1]
             ti = np.nan
             out = False
             for it in range(max_iter + 1):
                 point_derivatives(ku, kv, p, q, pw, u, v, 1, work, d)
-                if rational:     # r = A / w, r_u = (A_u - w_u r) / w
-                    w = d[0, 0, 3]
-                    for c in range(3):
-                        r[c] = d[0, 0, c] / w
-                        ru[c] = (d[1, 0, c] - d[1, 0, 3] * r[c]) / w
-                        rv[c] = (d[0, 1, c] - d[0, 1, 3] * r[c]) / w
+                if rational:
+                    point_rational(d, binom, dr)
                 else:
-                    for c in range(3):
-                        r[c], ru[c], rv[c] = d[0, 0, c], d[1, 0, c], d[0, 1, c]
+                    dr[:, :, :] = d[:, :, :3]
+                r, ru, rv = dr[0, 0], dr[1, 0], dr[0, 1]
                 if it == 0:      # t of the start: Gamma - r along k
                     ti = ((gamma[i, 0] - r[0]) * kx + (gamma[i, 1] - r[1]) * ky
                           + (gamma[i, 2] - r[2]) * kz)
@@ -85,21 +80,30 @@ def _kernel(ku, kv, p, q, pw, rational, gamma, k, lo, hi, tol, max_iter, uv, t, 
                 u = min(max(nu_, lo[0]), hi[0])
                 v = min(max(nv_, lo[1]), hi[1])
                 ti += s2
+            # every exit leaves r evaluated at the final (u, v)
             uv[i, 0], uv[i, 1] = u, v
             t[i] = ti
             outside[i] = out
+            point[i, 0], point[i, 1], point[i, 2] = r[0], r[1], r[2]
+
+
+_BINOM1 = binomials(2)
 
 
 def newton_along(surf, gamma: np.ndarray, k: np.ndarray, uv: np.ndarray, tol: float,
-                 max_iter: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(uv, t, outside) after Newton from uv; uv (N, 2) is not modified."""
+                 max_iter: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(uv, t, outside, point) after Newton from uv (uv (N, 2) is not
+    modified); point = r(uv), the surface point the iteration ended on."""
     (u0, u1), (v0, v1) = surf.domain
     p, q = surf.degree
     uv = np.array(uv, dtype=np.float64, order="C")
     t = np.empty(len(uv))
     outside = np.zeros(len(uv), dtype=np.bool_)
-    _kernel(surf.knots_u, surf.knots_v, p, q, np.ascontiguousarray(surf.homogeneous),
-            surf.rational, np.ascontiguousarray(gamma, dtype=np.float64),
+    point = np.empty((len(uv), 3))
+    _kernel(np.ascontiguousarray(surf.knots_u, dtype=np.float64),
+            np.ascontiguousarray(surf.knots_v, dtype=np.float64), p, q,
+            np.ascontiguousarray(surf.homogeneous), surf.rational, _BINOM1,
+            np.ascontiguousarray(gamma, dtype=np.float64),
             np.ascontiguousarray(k, dtype=np.float64), np.array([u0, v0]), np.array([u1, v1]),
-            float(tol), int(max_iter), uv, t, outside)
-    return uv, t, outside
+            float(tol), int(max_iter), uv, t, outside, point)
+    return uv, t, outside, point
