@@ -73,7 +73,20 @@ def _curve_eval(knots: np.ndarray, pw: np.ndarray, t: np.ndarray, p: int) -> np.
 
 
 def _split_curve(knots, pw, p, ts) -> list[Curve]:
-    """Pieces of a clamped curve between the sorted interior parameters ts."""
+    """Pieces of a clamped curve between the sorted interior parameters ts.
+
+    A cut a hair from an interior knot (a corner's ray through a knot's
+    point, as on a symmetric disc) is made at the knot: a cut beside it
+    would leave a span of rounding-error length, which the pieces' knot
+    vectors cannot be matched across.
+    """
+    inner = knots[p + 1:len(knots) - p - 1]
+    if inner.size:
+        ts = np.asarray(ts, dtype=float)
+        near = np.abs(ts[:, None] - inner[None, :])
+        j = near.argmin(axis=1)
+        snap = near[np.arange(len(ts)), j] <= 1e-9 * (knots[-1] - knots[0])
+        ts = np.where(snap, inner[j], ts)
     add = [t for t in ts for _ in range(p - int(np.count_nonzero(knots == t)))]
     k, q = refine_knots(knots, p, pw, np.array(add)) if add else (knots, pw)
     pieces, start_k, start_c = [], 0, 0
@@ -150,18 +163,7 @@ def _corner_params(knots, pw, p, frame: QRFrame, corners: np.ndarray) -> np.ndar
             else:
                 hi = mid
         out.append(0.5 * (lo + hi))
-    # A crossing a hair from a knot (a corner's ray through a knot's point,
-    # as on a symmetric disc) is taken at the knot: splitting there instead
-    # would leave a span of rounding-error length, which the pieces' knot
-    # vectors cannot be matched across.
-    out = np.array(out)
-    inner = knots[p + 1:len(knots) - p - 1]
-    if inner.size:
-        near = np.abs(out[:, None] - inner[None, :])
-        j = near.argmin(axis=1)
-        snap = near[np.arange(len(out)), j] <= 1e-9 * (knots[-1] - knots[0])
-        out[snap] = inner[j[snap]]
-    return out
+    return np.array(out)
 
 
 def disc_refine(surf: BSplineSurface, frame: QRFrame, grid: CodeGrid, uv0, *, name: str,
