@@ -169,7 +169,11 @@ def field_from_patches(patches, frame: QRFrame, grid: CodeGrid, *,
     heights, todo = heights.ravel(), todo.ravel()[sel]
     world = world[sel]
     pts = np.column_stack([gx.ravel()[sel], gy.ravel()[sel]])
-    dist = np.stack([t.query(pts)[0] for t in trees])           # (patches, N)
+    # every patch's nearest sample to every point: its distance orders the
+    # patches tried, its parameters start Newton there
+    nearest = [t.query(pts) for t in trees]
+    dist = np.stack([d for d, _ in nearest])                    # (patches, N)
+    near = np.stack([i for _, i in nearest])
     order = np.argsort(dist, axis=0)
     hs = np.full(len(pts), np.nan)
     for rank in range(len(patches)):
@@ -177,9 +181,8 @@ def field_from_patches(patches, frame: QRFrame, grid: CodeGrid, *,
             idx = np.flatnonzero(todo & (order[rank] == k))
             if not idx.size:
                 continue
-            _, near = trees[k].query(pts[idx])
-            r = project_along(p, world[idx], frame.k, uvs[k][near], strict=False, retry=False,
-                             tol=PROJECT_TOL_MM, max_iter=PROJECT_ITER)
+            r = project_along(p, world[idx], frame.k, uvs[k][near[k, idx]], strict=False,
+                              retry=False, tol=PROJECT_TOL_MM, max_iter=PROJECT_ITER)
             ok = np.isfinite(r.t)
             hs[idx[ok]] = frame.to_local(r.point[ok])[:, 2]
             todo[idx[ok]] = False
