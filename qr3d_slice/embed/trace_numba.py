@@ -188,6 +188,28 @@ def _solve_cell(coef, ix, iy, ogx, ogy, oz, gdx, gdy, dz, tin, tout):
     return np.inf
 
 
+@_njit(inline="always", nogil=True)
+def _slab(og, gd, inv, n, t0, t1):
+    """[t0, t1] clipped to where the ray is within [0, n] on one axis (an
+    empty interval if it never is)."""
+    if gd == 0.0:
+        return (t0, t1) if og >= 0.0 and og <= n else (np.inf, -np.inf)
+    ta = -og * inv
+    tb = (n - og) * inv
+    return max(t0, min(ta, tb)), min(t1, max(ta, tb))
+
+
+@_njit(inline="always", nogil=True)
+def _dda_axis(og, gd, inv, i):
+    """Amanatides-Woo on one axis from cell i: (step, t of the next cell
+    boundary, t per cell)."""
+    if gd > 0.0:
+        return 1, (i + 1.0 - og) * inv, inv
+    if gd < 0.0:
+        return -1, (i - og) * inv, -inv
+    return 0, _BIG, _BIG
+
+
 @_njit(nogil=True)
 def _ray(coef, ctest, levels, ogx, ogy, oz, gdx, gdy, dz, t_max):
     """First entering hit of one ray, in grid units in xy (world units in z, t)."""
@@ -198,22 +220,8 @@ def _ray(coef, ctest, levels, ogx, ogy, oz, gdx, gdy, dz, t_max):
     invx = 1.0 / gdx  # (inf on an axis the ray does not move along: not used there)
     invy = 1.0 / gdy
     invz = 1.0 / dz
-    if gdx == 0.0:
-        if not (ogx >= 0.0 and ogx <= nxc):
-            return np.inf
-    else:
-        ta = -ogx * invx
-        tb = (nxc - ogx) * invx
-        t0 = max(t0, min(ta, tb))
-        t1 = min(t1, max(ta, tb))
-    if gdy == 0.0:
-        if not (ogy >= 0.0 and ogy <= nyc):
-            return np.inf
-    else:
-        ta = -ogy * invy
-        tb = (nyc - ogy) * invy
-        t0 = max(t0, min(ta, tb))
-        t1 = min(t1, max(ta, tb))
+    t0, t1 = _slab(ogx, gdx, invx, nxc, t0, t1)
+    t0, t1 = _slab(ogy, gdy, invy, nyc, t0, t1)
     if not t0 <= t1:
         return np.inf
     # clip to where the ray can be below the highest sample it can reach
@@ -232,18 +240,8 @@ def _ray(coef, ctest, levels, ogx, ogy, oz, gdx, gdy, dz, t_max):
     # Amanatides-Woo initialisation
     ix = int(min(max(math.floor(ogx + t0 * gdx), 0.0), nxc - 1.0))
     iy = int(min(max(math.floor(ogy + t0 * gdy), 0.0), nyc - 1.0))
-    if gdx > 0.0:
-        sx, tmx, tdx = 1, (ix + 1.0 - ogx) * invx, invx
-    elif gdx < 0.0:
-        sx, tmx, tdx = -1, (ix - ogx) * invx, -invx
-    else:
-        sx, tmx, tdx = 0, _BIG, _BIG
-    if gdy > 0.0:
-        sy, tmy, tdy = 1, (iy + 1.0 - ogy) * invy, invy
-    elif gdy < 0.0:
-        sy, tmy, tdy = -1, (iy - ogy) * invy, -invy
-    else:
-        sy, tmy, tdy = 0, _BIG, _BIG
+    sx, tmx, tdx = _dda_axis(ogx, gdx, invx, ix)
+    sy, tmy, tdy = _dda_axis(ogy, gdy, invy, iy)
     down = dz < 0.0
 
     tc = t0
