@@ -97,6 +97,14 @@ def test_holed_plate_grooves_open_and_walls_covered():
     assert cover.min() >= 0.9, f"worst white cell {cover.min():.3f}"
 
 
+def random_star(rng, r_min, r_max) -> Polygon:
+    """A random star-shaped polygon of 5-11 vertices around the origin."""
+    n = rng.integers(5, 12)
+    t = np.sort(rng.uniform(0, 2 * np.pi, n))
+    r = rng.uniform(r_min, r_max, n)
+    return Polygon(np.stack([r * np.cos(t), r * np.sin(t)], axis=1)).buffer(0)
+
+
 def test_opening_never_adds_area():
     """A mitred dilation grows spikes past acute corners that the erosion
     made; the opening is clipped to the shape (random polygons: about a
@@ -104,20 +112,14 @@ def test_opening_never_adds_area():
     from qr3d_slice.slicer.perimeters import opening
     rng = np.random.default_rng(0)
     for _ in range(40):
-        n = rng.integers(5, 12)
-        t = np.sort(rng.uniform(0, 2 * np.pi, n))
-        r = rng.uniform(1, 6, n)
-        g = Polygon(np.stack([r * np.cos(t), r * np.sin(t)], axis=1)).buffer(0)
+        g = random_star(rng, 1, 6)
         assert opening(g, 0.8).difference(g).area < 1e-9
 
 
 def test_random_polygons_infill_area_and_roads_inside():
     rng = np.random.default_rng(0)
     for _ in range(30):
-        n = rng.integers(5, 12)
-        t = np.sort(rng.uniform(0, 2 * np.pi, n))
-        r = rng.uniform(2, 8, n)
-        g = Polygon(np.stack([r * np.cos(t), r * np.sin(t)], axis=1)).buffer(0)
+        g = random_star(rng, 2, 8)
         per = generate_perimeters(g, W, 1)
         assert per.infill_area.difference(g).area < 1e-9
         assert road_area(roads_of(per)).difference(g.buffer(0.01)).area < 1e-6
