@@ -275,12 +275,16 @@ class HeightField:
 # rho and the estimate
 # --------------------------------------------------------------------------
 
-def rho(d, d_max: float, b: float = 0.1) -> np.ndarray:
-    """Eq. (3): 0 at d = 0, 1 at d = d_max and beyond (and for misses, d = inf)."""
+def _check_rho_args(d_max: float, b: float) -> None:
     if not (np.isfinite(d_max) and d_max > 0):
         raise ValueError(f"d_max must be positive and finite, got {d_max!r}")
     if not (np.isfinite(b) and b > 0):
         raise ValueError(f"b must be positive, got {b!r}")
+
+
+def rho(d, d_max: float, b: float = 0.1) -> np.ndarray:
+    """Eq. (3): 0 at d = 0, 1 at d = d_max and beyond (and for misses, d = inf)."""
+    _check_rho_args(d_max, b)
     d = np.asarray(d, dtype=float)
     a = (np.sqrt((1.0 + b) / b) - 1.0) / d_max
     near = d <= d_max
@@ -366,7 +370,7 @@ def obscurance(points, normals, field: HeightField, *, n_rays: int = 64,
     (`trace_numba.obscurance_frames`): the mean of `rho` over
     `ray_distances`, without the (N, n_rays) distances.
     """
-    rho(0.0, d_max, b)                          # checks d_max and b
+    _check_rho_args(d_max, b)
     return obscurance_frames(field, *_halton_frames(points, normals, n_rays, offset),
                              float(d_max), float(b))
 
