@@ -23,8 +23,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECK = [sys.executable, "-m", "qr3d_slice.cli", "check", str(ROOT / "examples" / "wave.json")]
-IMPORTS = [sys.executable, "-c", "import qr3d_slice.cli, qr3d_slice.check.render, "
-           "qr3d_slice.check.decode, qr3d_slice.embed.pipeline, cv2, numba"]
+IMPORTS = [sys.executable, "-c", "import qr3d_slice.cli, qr3d_slice.check.scene, "
+           "qr3d_slice.check.camera, qr3d_slice.check.embedded, qr3d_slice.check.decode, "
+           "qr3d_slice.embed.pipeline, cv2, numba"]
 LOOP = [sys.executable, "-c", "s = 0\nfor i in range(10_000_000): s += i"]
 
 

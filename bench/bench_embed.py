@@ -27,9 +27,9 @@ from qr3d_slice.embed.frame import build_frame
 from qr3d_slice.embed.grid import CodeGrid
 from qr3d_slice.embed.groove import D_MAX_MM, GrooveState
 from qr3d_slice.embed.knots import code_knots
-from qr3d_slice.embed.pipeline import code_centre, embed, module_size
+from qr3d_slice.embed.pipeline import code_centre, embed
 from qr3d_slice.embed.refine import refine
-from qr3d_slice.part import part_from_dict
+from qr3d_slice.partfile import part_from_dict
 from qr3d_slice.qrcode import qr_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -53,7 +53,7 @@ def load(name):
 def offsets_table(name, d_max, max_offsets):
     part = load(name)
     q, surf = part.qr, part.surfaces[part.qr.surface]
-    grid = CodeGrid(qr_matrix(q.data, q.ecc, q.version), module_size(part)[0])
+    grid = CodeGrid(qr_matrix(q.data, q.ecc, q.version), q.module_size(part.profile)[0])
     uv0 = code_centre(surf, part)
     frame = build_frame(surf, uv0, grid.size_mm, q.rotate_deg)
     ck = code_knots(surf, frame, grid, uv0, name=q.surface)

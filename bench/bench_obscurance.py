@@ -33,10 +33,11 @@ import numba
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from qr3d_slice.embed import obscurance as ob
 from qr3d_slice.embed import trace_numba as tn
-from qr3d_slice.embed.obscurance import (HeightField, first_hit, first_hit_bruteforce,
-                                         obscurance, ray_distances)
+from qr3d_slice.embed import trace_numpy as ob  # (ob._STATS: the numpy walk's statistics)
+from qr3d_slice.embed.height_field import HeightField
+from qr3d_slice.embed.obscurance import obscurance, ray_distances
+from qr3d_slice.embed.trace_numpy import first_hit, first_hit_bruteforce
 
 L_M = 1.2
 N_MOD = 33

@@ -15,12 +15,13 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "slicer"))
+sys.path.insert(0, str(ROOT / "tests" / "lib"))      # the tests' support package
 
-from test_contours import example_spec, wave_five_patches  # noqa: E402
+from support.solids import example_spec, wave_five_patches  # noqa: E402
 
 from qr3d_slice.slicer.section import Slicer  # noqa: E402
-from qr3d_slice.solid import SolidSpec, build_solid  # noqa: E402
+from qr3d_slice.model import SolidSpec  # noqa: E402
+from qr3d_slice.solid import build_solid  # noqa: E402
 
 
 def run(name: str, spec: SolidSpec, layer: float = 0.14, mesh_tol: float | None = 0.01) -> None:
@@ -55,13 +56,12 @@ def main() -> None:
         SolidSpec.slab(wave_five_patches(True, a.modules), 0.0))
     try:                                   # the real thing, if the embedding runs here
         from qr3d_slice.embed.pipeline import embed
-        from qr3d_slice.part import part_from_dict, read_part
+        from qr3d_slice.partfile import read_part
         part = read_part(ROOT / "examples" / "wave.json")
         t = time.perf_counter()
-        doc = embed(part, progress=lambda s: None).document
+        emb = embed(part, progress=lambda s: None).part
         print(f"(embedded the wave's QR code in {time.perf_counter() - t:.1f} s)")
-        emb = part_from_dict(doc, file="wave-embedded", base_dir=ROOT / "examples", geometry=False)
-        run("wave with its embedded QR code", SolidSpec.from_part(emb))
+        run("wave with its embedded QR code", emb.solid_spec())
     except Exception as exc:  # the embedding is another module's work
         print(f"(embedded wave skipped: {exc})")
 

@@ -26,8 +26,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from qr3d_slice.part import part_from_dict  # noqa: E402
-from qr3d_slice.pipeline import embedded, slice_part, solid_spec  # noqa: E402
+from qr3d_slice.partfile import part_from_dict  # noqa: E402
+from qr3d_slice.pipeline import embedded, slice_part  # noqa: E402
 from qr3d_slice.roads import read_roads  # noqa: E402
 
 CASES = {"wave": {}, "tablet": {"ob_lim": 0.2}}   # the tablet embeds within its thickness at 0.20
@@ -97,7 +97,7 @@ def bench(name: str, layer: float | None, stl_tol: float, tmp: Path) -> None:
     from qr3d_slice.export import export_solid
     from qr3d_slice.solid import build_solid
     t = time.perf_counter()
-    solid = build_solid(solid_spec(emb), stl_tol)
+    solid = build_solid(emb.solid_spec(), stl_tol)
     stl = tmp / f"{name}.stl"
     export_solid(solid, stl)
     t_stl = time.perf_counter() - t

@@ -161,6 +161,7 @@ class Serial(SerialBase):
         now = time.monotonic()
         self._t = now                        # the firmware's clock (event time)
         self.firmware = Firmware(self.cfg, self._fw_output, now)
+        self.firmware.port = self
         if self.cfg.name:
             with _registry_lock:
                 REGISTRY[self.cfg.name] = self.firmware

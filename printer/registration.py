@@ -2,7 +2,7 @@
 
 pyserial imports ``<package>.protocol_<scheme>`` for every package listed in
 ``serial.protocol_handler_packages``.  Imported by ``printer/__init__.py``
-and by the CLI, so the handler is there even when ``printer`` is imported as
+and by host.py, so the handler is there even when ``printer`` is imported as
 a namespace package (an editable install made before __init__.py existed).
 """
 import serial

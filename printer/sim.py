@@ -157,6 +157,8 @@ class Firmware:
         self.halted = False
         self.vanish_at: float | None = None   # disconnect: real time the port disappears
         self.dead = False
+        self.port = None                 # the sim:// Serial running it (set by protocol_sim):
+                                         # the host's settings (baudrate, write_timeout)
 
     # ------------------------------------------------------------------ time
     def sim(self, now: float) -> float:

@@ -418,6 +418,20 @@ def basis_rows(surf: BSplineSurface, u, v, order: int = 0):
     return out[0] if order == 0 else tuple(out)
 
 
+def knot_breaks(knots: np.ndarray, p: int) -> np.ndarray:
+    """The distinct knot values of the domain: where the spans of a clamped
+    degree-p knot vector begin and end."""
+    return np.unique(knots[p:len(knots) - p])
+
+
+def span_params(knots: np.ndarray, p: int, per_span: int) -> np.ndarray:
+    """per_span equal steps in every knot span, both domain ends included
+    (every knot a sample: a knot-aligned grid line)."""
+    br = knot_breaks(knots, p)
+    t = np.linspace(0.0, 1.0, per_span + 1)[:-1]
+    return np.append((br[:-1, None] + np.diff(br)[:, None] * t).ravel(), br[-1])
+
+
 def greville(knots: np.ndarray, p: int) -> np.ndarray:
     """Greville abscissae: the parameter each control point sits over."""
     n = len(knots) - p - 1

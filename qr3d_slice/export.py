@@ -22,7 +22,8 @@ import numpy as np
 
 from .atomic import atomic_write
 from .errors import QR3DError
-from .solid import DEFAULT_TOL_MM, Solid, SolidSpec, build_solid
+from .model import SolidSpec
+from .solid import DEFAULT_TOL_MM, Solid, build_solid
 
 FORMATS = ("stl", "3mf")
 
@@ -63,14 +64,17 @@ def export_solid(solid: Solid, path: str | os.PathLike, fmt: str | None = None,
     atomic_write(path, solid_bytes(solid, fmt, name))
 
 
-def export_part_solid(spec, out_path: str | os.PathLike, tol: float = DEFAULT_TOL_MM,
+def export_format(path, fmt: str | None = None) -> str:
+    """The format of an export path ("stl" or "3mf"); QR3DError for another,
+    so a command can fail on a bad name before any work."""
+    return _format(path, fmt)
+
+
+def export_part_solid(spec: SolidSpec, out_path: str | os.PathLike, tol: float = DEFAULT_TOL_MM,
                       fmt: str | None = None) -> Solid:
-    """Build the solid of spec (a SolidSpec or a part.Part) within chord
-    tolerance tol (mm) and write it to out_path (.stl or .3mf).  Returns the
-    Solid (volume, bbox) for the CLI to report."""
+    """Build the solid of spec within chord tolerance tol (mm) and write it
+    to out_path (.stl or .3mf).  Returns the Solid (volume, bbox)."""
     fmt = _format(out_path, fmt)         # fail on a bad name before the work
-    if not isinstance(spec, SolidSpec):
-        spec = SolidSpec.from_part(spec)
     solid = build_solid(spec, tol)
     export_solid(solid, out_path, fmt)
     return solid

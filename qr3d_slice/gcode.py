@@ -31,7 +31,6 @@ otherwise it raises QR3DError and writes nothing.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TextIO
 
@@ -40,7 +39,7 @@ import numpy as np
 from . import __version__
 from .errors import QR3DError
 from .gcode_estimate import move_times
-from .slicer.layer import Layer, PrintPlan, Road, Travel
+from .slicer.layer import PrintPlan, Road, Travel
 
 EDGE_TOL = 1e-6     # mm: a move exactly on the build volume's edge is inside
 FAN_LAYER = 1       # part layer from which the part fan runs
@@ -367,11 +366,3 @@ def _fill_unknown(xyze: np.ndarray) -> np.ndarray:
 
 def _one_line(s: str) -> str:
     return " ".join(str(s).split())
-
-
-def gcode_from_layers(layers: Sequence[Layer], profile, *, name: str, out: TextIO | None = None,
-                      placement: Placement | None = None) -> GcodeResult:
-    """Layers from the slicer -> G-code: ``build_toolpaths`` then ``write_gcode``."""
-    from .slicer.toolpaths import build_toolpaths
-    return write_gcode(build_toolpaths(layers, profile), profile, name=name, out=out,
-                       placement=placement)

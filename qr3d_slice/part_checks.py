@@ -16,44 +16,30 @@ tolerance.  Errors name the surface by its JSON path.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from .bspline import BSplineSurface
-from .bspline_numba import rational_derivatives, surface_derivatives
+from .bspline import BSplineSurface, knot_breaks, span_params
 from .errors import QR3DError
-from .part import Closed, CompositeSurface, Part, Slab, surface_patches
+from .model import Closed, CompositeSurface, Part, Patch, Slab, surface_patches
 from .projection import closest_point
+from .topology import Edge, edge_tolerance, patch_edges
 
 MAX_AT_DISTANCE_MM = 1.0
-EDGE_TOL_FACTOR = 1e-6          # x the bounding-box diagonal of all control points
+EDGE_SAMPLES = 16               # samples per knot span along a patch edge
 MAX_GRID = 400_000              # samples per patch for the area / normal checks
-_ONE_COLUMN = np.array([0.0, 1.0])  # the knots of degree 0, one basis function: a curve as a net
 
 
 # ---------------------------------------------------------------- sampling
 
-def _breaks(knots: np.ndarray, p: int) -> np.ndarray:
-    return np.unique(knots[p:len(knots) - p])
-
-
-def _params(knots: np.ndarray, p: int, per_span: int) -> np.ndarray:
-    """per_span samples in every knot span, both ends included."""
-    br = _breaks(knots, p)
-    t = np.linspace(0.0, 1.0, per_span + 1)[:-1]
-    return np.append((br[:-1, None] + np.diff(br)[:, None] * t).ravel(), br[-1])
-
-
 def _grid_params(s: BSplineSurface, per_span: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """A knot-aligned grid of at most about MAX_GRID points."""
-    nu = len(_breaks(s.knots_u, s.degree[0])) - 1
-    nv = len(_breaks(s.knots_v, s.degree[1])) - 1
+    nu = len(knot_breaks(s.knots_u, s.degree[0])) - 1
+    nv = len(knot_breaks(s.knots_v, s.degree[1])) - 1
     k = per_span
     while k > 1 and (nu * k + 1) * (nv * k + 1) > MAX_GRID:
         k -= 1
-    return _params(s.knots_u, s.degree[0], k), _params(s.knots_v, s.degree[1], k)
+    return span_params(s.knots_u, s.degree[0], k), span_params(s.knots_v, s.degree[1], k)
 
 
 def _surface_label(name: str, surf, k: int) -> str:
@@ -62,118 +48,10 @@ def _surface_label(name: str, surf, k: int) -> str:
 
 # ---------------------------------------------------------------- edges
 
-@dataclass(eq=False)
-class Edge:
-    """One boundary curve of a patch: the parameter `fixed` (0 = u, 1 = v)
-    held at `value`, the other running; `sign` is the direction in which the
-    patch's boundary runs there, counter-clockwise in (u, v) so that
-    r_u x r_v is on the left (like a mesh's half-edges)."""
-
-    surf: BSplineSurface
-    label: str                 # JSON path of the patch
-    node: int                  # index of the patch in the shell graph
-    composite: str | None      # the composite surface's name, if any
-    fixed: int
-    value: float
-    sign: int
-    samples: np.ndarray = None  # (m, 3)
-    ts: np.ndarray = None       # running parameter of the samples
-
-    @property
-    def name(self) -> str:
-        which = "u" if self.fixed == 0 else "v"
-        return f"edge {which} = {self.value:g}"
-
-    def uv(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        fixed = np.full_like(t, self.value)
-        return (fixed, t) if self.fixed == 0 else (t, fixed)
-
-    def derivs(self, t: np.ndarray):
-        """Points, first and second derivatives along the running parameter,
-        from the boundary curve's own control row (cheaper than the surface)."""
-        # the compiled evaluator, on the row as a net of degree (p, 0): one column
-        t = np.asarray(t, dtype=float)
-        d = surface_derivatives(self.knots, _ONE_COLUMN, self.p, 0, self.row[:, None, :],
-                                t, np.zeros_like(t), 2)
-        c = rational_derivatives(d)[:, :, 0]                       # (N, 3, 3)
-        return c[:, 0], c[:, 1], c[:, 2]
-
-    def __post_init__(self):
-        s = self.surf
-        hom = s.homogeneous                                       # (nu, nv, 4)
-        if self.fixed == 0:
-            self.row = hom[0 if self.value == s.domain[0][0] else -1, :]
-            self.p, self.knots = s.degree[1], s.knots_v
-        else:
-            self.row = hom[:, 0 if self.value == s.domain[1][0] else -1]
-            self.p, self.knots = s.degree[0], s.knots_u
-
-    def rng(self) -> tuple[float, float]:
-        return self.surf.domain[1 - self.fixed]
-
-    def project(self, pts: np.ndarray, tree: cKDTree, tol: float) -> tuple[np.ndarray, np.ndarray]:
-        """(distance, t) from each point to this curve: nearest sample, then
-        Newton for the points that can be within tol (the others keep the
-        sample distance: it exceeds tol whatever the refinement).  Newton
-        runs from the two nearest samples and keeps the nearer result: on a
-        closed edge (a seam) the nearest sample of a point just before the
-        end may be the start, from where Newton cannot cross the seam."""
-        d0, idx2 = tree.query(pts, k=min(2, len(self.ts)))
-        idx2 = idx2.reshape(len(pts), -1)
-        d0 = d0.reshape(len(pts), -1)[:, 0]
-        dist, t = d0.copy(), self.ts[idx2[:, 0]].copy()
-        # the curve is within half an arc between samples of its nearest sample
-        spacing = 1.5 * float(np.linalg.norm(np.diff(self.samples, axis=0), axis=1).max(initial=0.0))
-        near = d0 <= tol + spacing
-        if not near.any():
-            return dist, t
-        lo, hi = self.rng()
-        for n_start, start in enumerate(idx2.T):
-            tt = self.ts[start].copy()
-            act = np.flatnonzero(near)
-            for _ in range(30):
-                if not len(act):
-                    break
-                r, r1, r2 = self.derivs(tt[act])
-                e = r - pts[act]
-                g = np.einsum("ij,ij->i", e, r1)
-                h = np.einsum("ij,ij->i", r1, r1) + np.einsum("ij,ij->i", e, r2)
-                h = np.where(h > 0, h, np.einsum("ij,ij->i", r1, r1) + 1e-300)
-                step = np.clip(g / h, -0.1 * (hi - lo), 0.1 * (hi - lo))
-                tt[act] = np.clip(tt[act] - step, lo, hi)
-                act = act[np.abs(step) > 1e-12 * (hi - lo)]
-            d = np.full(len(pts), np.inf)
-            d[near] = np.linalg.norm(self.derivs(tt[near])[0] - pts[near], axis=1)
-            better = near & ((d < dist) | (n_start == 0))
-            dist[better], t[better] = d[better], tt[better]
-        return dist, t
-
-    def tangent(self, t: np.ndarray) -> np.ndarray:
-        """Direction of travel along the oriented boundary."""
-        return self.sign * self.derivs(t)[1]
-
-
-def _patch_edges(s: BSplineSurface, label: str, node: int, composite: str | None,
-                 tol: float) -> tuple[list[Edge], list[str]]:
-    """The four boundary curves, less the poles (edges collapsed to a point)."""
-    (u0, u1), (v0, v1) = s.domain
-    cp = s.control_points
-    rows = {(1, v0): cp[:, 0], (0, u1): cp[-1, :], (1, v1): cp[:, -1], (0, u0): cp[0, :]}
-    signs = {(1, v0): +1, (0, u1): +1, (1, v1): -1, (0, u0): -1}
-    edges, poles = [], []
-    for (fixed, value), row in rows.items():
-        e = Edge(s, label, node, composite, fixed, value, signs[(fixed, value)])
-        # a clamped boundary curve is the B-spline of its control row: it is
-        # a single point exactly when those control points coincide
-        if np.max(np.linalg.norm(row - row[0], axis=1)) <= tol:
-            poles.append(e.name)
-            continue
-        knots = s.knots_v if fixed == 0 else s.knots_u
-        p = s.degree[1 - fixed]
-        e.ts = _params(knots, p, 16)
-        e.samples = e.derivs(e.ts)[0]
-        edges.append(e)
-    return edges, poles
+def _live_edges(patches: list[Patch], composite: list[str | None], tol: float) -> list[Edge]:
+    """The patches' boundary curves, less the poles (edges collapsed to a point)."""
+    return [e for e in patch_edges(patches, tol, per_span=EDGE_SAMPLES, composite=composite)
+            if not e.pole]
 
 
 class _EdgeIndex:
@@ -181,11 +59,9 @@ class _EdgeIndex:
 
     def __init__(self, edges: list[Edge], tol: float):
         self.edges, self.tol = edges, tol
-        self.trees = [cKDTree(e.samples) for e in edges]
-        lo = np.array([e.samples.min(axis=0) for e in edges]) - tol
-        hi = np.array([e.samples.max(axis=0) for e in edges]) + tol
-        self.lo, self.hi = lo, hi
-        self._cache: dict[tuple[int, int], tuple[float, np.ndarray]] = {}
+        self.lo = np.array([e.pts.min(axis=0) for e in edges]) - tol
+        self.hi = np.array([e.pts.max(axis=0) for e in edges]) + tol
+        self._cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
     def near(self, i: int) -> list[int]:
         ok = np.all((self.lo[i] <= self.hi) & (self.hi[i] >= self.lo), axis=1)
@@ -193,9 +69,18 @@ class _EdgeIndex:
         return [int(j) for j in np.flatnonzero(ok)]
 
     def dist(self, i: int, j: int) -> tuple[np.ndarray, np.ndarray]:
-        """Distances of edge i's samples to curve j, and their parameters on j."""
+        """Distances of edge i's samples to curve j, and their parameters on j:
+        exact (Newton) where they can be within tol, the nearest sample's
+        beyond (it exceeds tol whatever the refinement)."""
         if (i, j) not in self._cache:
-            self._cache[(i, j)] = self.edges[j].project(self.edges[i].samples, self.trees[j], self.tol)
+            a, b = self.edges[i], self.edges[j]
+            d0, idx = b.tree.query(a.pts)
+            dist, t = d0.copy(), b.ts[idx].copy()
+            # the curve is within half an arc between samples of its nearest sample
+            near = d0 <= self.tol + 1.5 * b.chord()
+            if near.any():
+                dist[near], t[near] = b.project(a.pts[near])
+            self._cache[(i, j)] = dist, t
         return self._cache[(i, j)]
 
     def on(self, i: int, j: int) -> bool:
@@ -218,10 +103,9 @@ def _opposite(ix: _EdgeIndex, i: int, j: int) -> bool:
 
 # ---------------------------------------------------------------- closed
 
-def _all_points_diagonal(part: Part) -> float:
-    pts = np.concatenate([p.control_points.reshape(-1, 3)
-                          for s in part.surfaces.values() for p in surface_patches(s)])
-    return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+def _edge_tol(part: Part) -> float:
+    return edge_tolerance(p.control_points for s in part.surfaces.values()
+                          for p in surface_patches(s))
 
 
 def _fmt(x: float) -> str:
@@ -229,21 +113,21 @@ def _fmt(x: float) -> str:
 
 
 def check_closed(part: Part) -> None:
-    file = str(part.path) if part.path else None
-    diag = _all_points_diagonal(part)
-    tol = EDGE_TOL_FACTOR * diag
-    if diag <= 0:
+    file = part.file
+    tol = _edge_tol(part)
+    if tol <= 0:
         raise QR3DError(file, "surfaces", "all control points coincide: no solid")
 
     nodes: list[tuple[str, int, BSplineSurface, str]] = []
-    edges: list[Edge] = []
-    for name, s in part.surfaces.items():
+    patches: list[Patch] = []
+    composite: list[str | None] = []
+    for si, (name, s) in enumerate(part.surfaces.items()):
         for k, patch in enumerate(surface_patches(s)):
             label = _surface_label(name, s, k)
-            node = len(nodes)
             nodes.append((name, k, patch, label))
-            es, _ = _patch_edges(patch, label, node, name if isinstance(s, CompositeSurface) else None, tol)
-            edges.extend(es)
+            patches.append(Patch(patch, si, k, label))
+            composite.append(name if isinstance(s, CompositeSurface) else None)
+    edges = _live_edges(patches, composite, tol)
     if not edges:
         raise QR3DError(file, "surfaces", "every edge is collapsed to a point: no solid")
     ix = _EdgeIndex(edges, tol)
@@ -270,12 +154,12 @@ def check_closed(part: Part) -> None:
             raise fail(e, f"meets more than one other edge ({others}): not one shell")
         if whole:
             matched[i] = whole[0]
-            links.append((e.node, edges[whole[0]].node, _opposite(ix, i, whole[0])))
+            links.append((e.patch, edges[whole[0]].patch, _opposite(ix, i, whole[0])))
             continue
         sup = [j for j in cands if ix.on(i, j)]
         if e.composite is not None and len(sup) == 1 and edges[sup[0]].composite != e.composite:
             parts_of.setdefault(sup[0], []).append(i)
-            links.append((e.node, edges[sup[0]].node, _opposite(ix, i, sup[0])))
+            links.append((e.patch, edges[sup[0]].patch, _opposite(ix, i, sup[0])))
             continue
         unmatched.append((i, cands))
     for i, cands in unmatched:
@@ -313,11 +197,11 @@ def _split_internal(ix: _EdgeIndex, file) -> tuple[list[int], list[tuple[int, in
             outer.append(i)
             continue
         mates = [j for j in ix.near(i) if edges[j].composite == e.composite
-                 and edges[j].node != e.node
+                 and edges[j].patch != e.patch
                  and np.count_nonzero(ix.dist(i, j)[0] <= tol) >= 2]
         covered = _coverage(ix, i, mates)
         if mates and covered.all():
-            links.extend((e.node, edges[j].node, _opposite(ix, i, j)) for j in mates)
+            links.extend((e.patch, edges[j].patch, _opposite(ix, i, j)) for j in mates)
         elif mates:
             gap = max(min(ix.dist(i, j)[0][k] for j in mates) for k in np.flatnonzero(~covered))
             raise QR3DError(file, e.label, f"its {e.name}: the patches of this composite surface"
@@ -330,7 +214,7 @@ def _split_internal(ix: _EdgeIndex, file) -> tuple[list[int], list[tuple[int, in
 
 def _coverage(ix: _EdgeIndex, i: int, others: list[int]) -> np.ndarray:
     """Which samples of edge i lie within tol of at least one of the others."""
-    covered = np.zeros(len(ix.edges[i].samples), dtype=bool)
+    covered = np.zeros(len(ix.edges[i].pts), dtype=bool)
     for j in others:
         covered |= ix.dist(i, j)[0] <= ix.tol
     return covered
@@ -423,7 +307,7 @@ def check_slab(part: Part) -> None:
     # may overhang.  Only the code's own patch is exempt, and only from the
     # normal test: its boundary (and so its footprint) is the original's.
     q = part.qr
-    grooved = (q.embedded.get("code_patch") if q is not None and q.embedded
+    grooved = (q.embedded.code_patch if q is not None and q.embedded is not None
                and q.surface == solid.surface and isinstance(surf, CompositeSurface) else None)
     for k, s in enumerate(surface_patches(surf)):
         label = _surface_label(solid.surface, surf, k)
@@ -461,17 +345,15 @@ def _check_slab_composite(part: Part, surf: CompositeSurface, footprint, file) -
     """The patches of a slab's composite surface meet edge to edge: every
     patch edge meets its siblings or lies on the outer boundary of the footprint."""
     import shapely
-    tol = EDGE_TOL_FACTOR * _all_points_diagonal(part)
+    tol = _edge_tol(part)
     name = part.solid.surface
-    edges: list[Edge] = []
-    for k, patch in enumerate(surf.patches):
-        edges += _patch_edges(patch, _surface_label(name, surf, k), k, name, tol)[0]
-    ix = _EdgeIndex(edges, tol)
+    patches = [Patch(patch, 0, k, _surface_label(name, surf, k)) for k, patch in enumerate(surf.patches)]
+    ix = _EdgeIndex(_live_edges(patches, [name] * len(patches), tol), tol)
     outer, _ = _split_internal(ix, file)
     boundary = footprint.boundary
     for i in outer:
-        e = edges[i]
-        d = shapely.distance(shapely.points(e.samples[:, :2]), boundary)
+        e = ix.edges[i]
+        d = shapely.distance(shapely.points(e.pts[:, :2]), boundary)
         if d.max() > max(tol, 1e-9):
             raise QR3DError(file, e.label, f"its {e.name} meets no neighbouring patch (it lies"
                             f" up to {_fmt(float(d.max()))} mm inside the footprint): the patches"
@@ -533,8 +415,8 @@ def _check_up(s: BSplineSurface, file, label: str) -> None:
 def _footprint_ring(s: BSplineSurface) -> np.ndarray:
     """XY of the boundary, counter-clockwise in (u, v), near-duplicates removed."""
     (u0, u1), (v0, v1) = s.domain
-    tu = _params(s.knots_u, s.degree[0], 16)
-    tv = _params(s.knots_v, s.degree[1], 16)
+    tu = span_params(s.knots_u, s.degree[0], EDGE_SAMPLES)
+    tv = span_params(s.knots_v, s.degree[1], EDGE_SAMPLES)
     u = np.concatenate([tu, np.full(len(tv), u1), tu[::-1], np.full(len(tv), u0)])
     v = np.concatenate([np.full(len(tu), v0), tv, np.full(len(tu), v1), tv[::-1]])
     xy = s.evaluate(u, v)[:, :2]

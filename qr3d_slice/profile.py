@@ -460,6 +460,16 @@ def load_profile(name_or_path: str, *, base_dir: Path | None = None,
                    origin=origin, **sections)
 
 
+def overrides_with_sets(overrides: dict, sets) -> dict:
+    """A part file's `overrides` with --set strings applied on top, nested
+    like the profile TOML (the settings a written part file records)."""
+    out = {sec: dict(v) if isinstance(v, dict) else v for sec, v in overrides.items()}
+    for text in sets or ():
+        section, key, value = _parse_set(text)
+        out.setdefault(section, {})[key] = value
+    return out
+
+
 def replace_settings(profile: Profile, **changes: dict[str, Any]) -> Profile:
     """A copy with some settings changed, unchecked (for tests / internal use):
     ``replace_settings(p, process={"raft": False})``."""

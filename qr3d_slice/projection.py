@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .bspline import BSplineSurface
+from .bspline import BSplineSurface, span_params
 from .projection_numba import newton_along
 
 
@@ -45,13 +45,8 @@ class AlongResult:
 
 def sample_params(surf: BSplineSurface, per_span: int = 6) -> tuple[np.ndarray, np.ndarray]:
     """Parameters of a knot-aligned grid: per_span samples in every knot span."""
-    def one(knots, p):
-        breaks = np.unique(knots[p:len(knots) - p])
-        t = np.linspace(0.0, 1.0, per_span + 1)[:-1]
-        pts = (breaks[:-1, None] + np.diff(breaks)[:, None] * t).ravel()
-        return np.append(pts, breaks[-1])
     p, q = surf.degree
-    return one(surf.knots_u, p), one(surf.knots_v, q)
+    return span_params(surf.knots_u, p, per_span), span_params(surf.knots_v, q, per_span)
 
 
 def _start(surf: BSplineSurface, keys: np.ndarray, plane: np.ndarray | None = None,

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bspline import BSplineSurface
+from .bspline import BSplineSurface, knot_breaks
 
 
 @dataclass(frozen=True)
@@ -34,18 +34,14 @@ class GridMesh:
         return self.points.reshape(-1, 3), faces
 
 
-def _breaks(knots: np.ndarray, p: int) -> np.ndarray:
-    return np.unique(knots[p:len(knots) - p])
-
-
 def adaptive_params(surf: BSplineSurface, tol: float, direction: int,
                     probe: int = 5, max_per_span: int = 4096) -> np.ndarray:
     """Knot-aligned parameters along one direction meeting chord tolerance tol."""
     p = surf.degree[direction]
     knots = surf.knots_u if direction == 0 else surf.knots_v
     other_knots = surf.knots_v if direction == 0 else surf.knots_u
-    br = _breaks(knots, p)
-    ob = _breaks(other_knots, surf.degree[1 - direction])
+    br = knot_breaks(knots, p)
+    ob = knot_breaks(other_knots, surf.degree[1 - direction])
     # Probe points inside every span of both directions.
     f = (np.arange(probe) + 0.5) / probe
     t = (br[:-1, None] + np.diff(br)[:, None] * f).ravel()

@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 from qr3d_slice.bspline import BSplineSurface, local_basis
 from qr3d_slice.bspline_numba import BLOCK, rational_derivatives, surface_derivatives
-from test_bspline import example_surface, random_uv, surfaces
+from support.surfaces import example_surface, random_uv, surfaces
 
 
 def numpy_rational(skl):

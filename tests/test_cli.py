@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from qr3d_slice.cli import COMMANDS, main
+from qr3d_slice.cli import main
+from qr3d_slice.commands import COMMANDS
 
 HERE = Path(__file__).resolve().parent
 EXAMPLES = HERE.parent / "examples"
@@ -339,17 +340,26 @@ def test_usage_errors_exit_2(capsys):
 
 
 def test_commands_table_is_importable():
-    from qr3d_slice.cli import _resolve
-    for name, (help_text, target) in COMMANDS.items():
-        fn, _ = _resolve(target)
-        assert callable(fn) and help_text
+    from qr3d_slice.cli import command_module
+    for name, (help_text, _) in COMMANDS.items():
+        mod = command_module(name)
+        assert callable(mod.run) and callable(mod.arguments) and help_text
 
 
 def test_keyboard_interrupt_exits_130(capsys, monkeypatch):
-    import qr3d_slice.part as part_mod
+    import qr3d_slice.partfile as part_mod
 
     def boom(*a, **k):
         raise KeyboardInterrupt
     monkeypatch.setattr(part_mod, "read_part", boom)
     code, _, err = run(capsys, "validate", EXAMPLES / "wave.json")
     assert code == 130 and "Traceback" not in err
+
+
+def test_stage_warnings_go_out_as_qr3d_warnings(capsys, monkeypatch):
+    import warnings
+    import qr3d_slice.commands.validate as validate
+    monkeypatch.setattr(validate, "run", lambda args: warnings.warn("a loop was repaired") or 0)
+    assert main(["validate", str(EXAMPLES / "wave.json")]) == 0
+    err = capsys.readouterr().err
+    assert err == "qr3d: warning: a loop was repaired\n"

@@ -23,7 +23,7 @@ import pytest
 from scipy.interpolate import LinearNDInterpolator
 
 from qr3d_slice.embed.pipeline import embed
-from qr3d_slice.part import part_from_dict
+from qr3d_slice.partfile import part_from_dict
 from qr3d_slice.pipeline import slice_part
 from qr3d_slice.roads import read_roads, top_height
 
@@ -60,9 +60,7 @@ def _surface_over(emb, x, y) -> np.ndarray:
 def classify(name: str, **qr) -> dict:
     part = _part(name, **qr)
     emb = embed(part)
-    embedded = part_from_dict(emb.document, file=str(part.path), base_dir=part.path.parent,
-                              sets=[f"process.layer_height_mm={LAYER_MM}"], geometry=False)
-    res = slice_part(embedded)
+    res = slice_part(emb.part)      # the embedded part keeps the --set layer height
     roads = read_roads(res.gcode)
     pl = res.placement
     assert roads.placement == pytest.approx((pl.dx, pl.dy, pl.dz), abs=1e-3)

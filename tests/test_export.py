@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import re
-import sys
 import zipfile
 from pathlib import Path
 
@@ -12,13 +11,10 @@ import numpy as np
 import pytest
 import trimesh
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "slicer"))
-
-from test_contours import example_spec  # noqa: E402
-
-from qr3d_slice.errors import QR3DError  # noqa: E402
-from qr3d_slice.export import export_part_solid, export_solid, threemf_bytes  # noqa: E402
-from qr3d_slice.solid import build_solid  # noqa: E402
+from qr3d_slice.errors import QR3DError
+from qr3d_slice.export import export_part_solid, export_solid, threemf_bytes
+from qr3d_slice.solid import build_solid
+from support.solids import example_spec
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from qr3d_slice.bspline import BSplineSurface
-from qr3d_slice.part import (Closed, Slab, part_to_dict, read_part, write_part)
+from qr3d_slice.model import Closed, Slab
+from qr3d_slice.partfile import part_to_dict, read_part, write_part
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -42,7 +43,8 @@ def test_puck_is_closed_tablet_rational():
 
 
 def test_composite_and_embedded_round_trip(tmp_path):
-    from qr3d_slice.part import CompositeSurface, part_from_dict, surface_to_dict
+    from qr3d_slice.model import CompositeSurface
+    from qr3d_slice.partfile import part_from_dict, surface_to_dict
     doc = json.loads((EXAMPLES / "wave.json").read_text())
     top = read_part(EXAMPLES / "wave.json", geometry=False).surfaces["top"]
     halves = top.split(u=[0.5])
@@ -51,7 +53,7 @@ def test_composite_and_embedded_round_trip(tmp_path):
     doc["qr"]["at"] = {"uv": [0.75, 0.5]}
     p = part_from_dict(doc, file="c.json")
     assert isinstance(p.surfaces["top"], CompositeSurface)
-    assert p.qr.center_patch == 1 and p.qr.embedded["offsets"] == 3
+    assert p.qr.center_patch == 1 and p.qr.embedded.extra["offsets"] == 3
     out = tmp_path / "c.json"
     write_part(p, out)
     again = read_part(out)
@@ -59,7 +61,7 @@ def test_composite_and_embedded_round_trip(tmp_path):
 
 
 def test_defaults_are_filled_and_written():
-    from qr3d_slice.part import part_from_dict
+    from qr3d_slice.partfile import part_from_dict
     doc = json.loads((EXAMPLES / "wave.json").read_text())
     doc["qr"] = {"data": "HELLO", "surface": "top", "at": {"uv": [0.5, 0.5]}}
     del doc["overrides"]

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from qr3d_slice.errors import QR3DError
-from qr3d_slice.part import part_from_dict, surface_to_dict
+from qr3d_slice.partfile import part_from_dict, surface_to_dict
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 _CACHE: dict[str, dict] = {}

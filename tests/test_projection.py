@@ -5,7 +5,7 @@ import pytest
 
 from qr3d_slice.bspline import BSplineSurface
 from qr3d_slice.projection import ProjectionError, closest_point, project_along
-from test_bspline import example_surface
+from support.surfaces import example_surface
 
 
 @pytest.mark.parametrize("name", ["wave", "tablet", "puck"])

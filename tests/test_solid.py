@@ -4,19 +4,16 @@ QR3DErrors that say where they are."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "slicer"))
-
-from test_contours import example, example_spec, grooved_slab, wave_five_patches  # noqa: E402
-
-from qr3d_slice.bspline import BSplineSurface  # noqa: E402
-from qr3d_slice.errors import QR3DError  # noqa: E402
-from qr3d_slice.solid import SolidSpec, build_solid  # noqa: E402
+from qr3d_slice.bspline import BSplineSurface
+from qr3d_slice.errors import QR3DError
+from qr3d_slice.model import SolidSpec
+from qr3d_slice.solid import build_solid
+from support.solids import example, example_spec, grooved_slab, wave_five_patches
 
 
 def _gauss(knots: np.ndarray, p: int, n: int = 8) -> tuple[np.ndarray, np.ndarray]:
@@ -144,9 +141,9 @@ def test_partly_meeting_edges_are_an_error():
 
 
 def test_slab_from_part_objects():
-    from qr3d_slice.part import read_part
+    from qr3d_slice.partfile import read_part
     part = read_part(Path(__file__).resolve().parents[1] / "examples" / "tablet.json")
-    spec = SolidSpec.from_part(part)
+    spec = part.solid_spec()
     assert spec.kind == "slab" and spec.labels == ("surfaces.top",)
     solid = build_solid(spec, 0.02)
     vol, area = exact_volume(spec)

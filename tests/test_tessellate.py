@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from qr3d_slice.tessellate import tessellate
-from test_bspline import example_surface
+from support.surfaces import example_surface
 
 
 @pytest.mark.parametrize("name,tol", [("wave", 0.01), ("tablet", 0.005), ("puck", 0.01)])

@@ -132,8 +132,8 @@ def verdict(results: list[DetectorResult], require: str = "any") -> bool:
 class CheckResult:
     results: list[DetectorResult]
     readable: bool
-    stats: dict                        # render.module_stats
-    rendering: object                  # render.Rendering
+    stats: dict                        # camera.module_stats
+    rendering: object                  # camera.Rendering
     require: str = "any"
     sweep: dict | None = None          # see sweep_tilt
     extra: dict = field(default_factory=dict)
@@ -141,7 +141,7 @@ class CheckResult:
 
 def check_scene(scene, *, require: str = "any", **render_kwargs) -> CheckResult:
     """Render the scene and decode it."""
-    from .render import module_stats, render
+    from .camera import module_stats, render
     r = render(scene, **render_kwargs)
     res = decode(r.gray_u8, scene.data)
     return CheckResult(res, verdict(res, require), module_stats(scene.grid, r.module_mean), r,
@@ -189,76 +189,10 @@ def sweep_tilt(scene, *, step: float = SWEEP_STEP_DEG, max_deg: float = SWEEP_MA
             "max": max_deg}
 
 
-def embed_until_readable(part, *, progress=None, require: str = "any", **render_kwargs):
-    """Embed the part's code, then keep offsetting until the check reads it.
-
-    The embedding runs as usual (global offsets until N_lim, then the part's
-    local offsets); if its picture does not read, more global offsets of l_m
-    follow, one at a time, up to qr.max_offsets in all, then up to
-    qr.local_offsets more local rounds (the offset points still at
-    W >= ob_lim), each checked.  Returns (Embedding, CheckResult) of the
-    first readable groove; QR3DError if none within the limits.  The groove
-    keeps the embedding's thickness check (one module of material left).
-    """
-    import dataclasses
-
-    from ..errors import QR3DError
-    from ..embed.groove import GrooveState
-    from ..embed.pipeline import embed, embedded_document, slab_thickness
-    from ..part import Slab
-    from .render import scene_from_embedding
-
-    say = progress or (lambda s: None)
-    q = part.qr
-    emb = embed(part, progress=progress)
-    res = check_scene(scene_from_embedding(emb, q.data, name=part.name), require=require,
-                      **render_kwargs)
-    say(f"check after {emb.grooves.global_offsets} global + {emb.grooves.local_offsets} local "
-        f"offsets: {'readable' if res.readable else 'not readable'}")
-    if res.readable:
-        return emb, res
-    gr = emb.grooves
-    st = GrooveState(emb.original, emb.frame, emb.grid, emb.knots, emb.refined, d_max=gr.d_max,
-                     n_rays=64)
-    st.d = gr.depth.ravel().astype(float).copy()
-    if isinstance(part.solid, Slab):
-        thickness = slab_thickness(part.solid.base_z)
-    else:
-        from ..embed.thickness import closed_thickness
-        thickness = closed_thickness(part, q.surface, emb.frame.k)
-    n_global, n_local = gr.global_offsets, gr.local_offsets
-    lm = emb.grid.module_mm
-    while n_global < q.max_offsets or n_local < q.local_offsets:
-        if n_global < q.max_offsets:
-            st.deepen()
-            n_global += 1
-        else:
-            w = st.obscurance()
-            still = w >= q.ob_lim
-            if not still.any():
-                break
-            st.deepen(still)
-            n_local += 1
-        pts, _ = st.points()
-        left = thickness(emb.frame.to_world(pts[:, 0], pts[:, 1], pts[:, 2]))
-        if left.min() < lm:
-            raise QR3DError(None, "qr.max_offsets", f"the code does not read before the grooves "
-                            f"would break through the part ({st.d.max():.2f} mm deep)")
-        w = st.obscurance()
-        n_lim = int((w < q.ob_lim).sum())
-        gr2 = dataclasses.replace(gr, middle=st.grooved(), depth=st.d.reshape(st.shape).copy(),
-                                  points=pts, w=w, global_offsets=n_global, local_offsets=n_local,
-                                  n_lim_local=100.0 * n_lim / st.n if n_local else gr.n_lim_local,
-                                  field=st.field(), min_thickness=float(left.min()))
-        if n_local == 0:
-            gr2.n_lim_global = 100.0 * n_lim / st.n
-        emb2 = dataclasses.replace(emb, grooves=gr2)
-        res = check_scene(scene_from_embedding(emb2, q.data, name=part.name), require=require,
-                          **render_kwargs)
-        say(f"check after {n_global} global + {n_local} local offsets: "
-            f"{'readable' if res.readable else 'not readable'}")
-        if res.readable:
-            emb2.document = embedded_document(part, emb2)
-            return emb2, res
-    raise QR3DError(None, "qr.max_offsets", f"the code does not read after {n_global} global and "
-                    f"{n_local} local offsets: raise qr.max_offsets or qr.local_offsets")
+def embedding_reads(emb, *, require: str = "any", **render_kwargs) -> bool:
+    """Does the code of an Embedding read when rendered?  The acceptance
+    test of ``--until-readable`` (embed.groove takes it)."""
+    from .embedded import scene_from_embedding
+    part = emb.part
+    scene = scene_from_embedding(emb, part.qr.data, name=part.name)
+    return check_scene(scene, require=require, **render_kwargs).readable

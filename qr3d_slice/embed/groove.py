@@ -25,7 +25,8 @@ from ..projection import project_along
 from .frame import QRFrame
 from .grid import CodeGrid
 from .knots import CodeKnots
-from .obscurance import HeightField, obscurance
+from .height_field import HeightField
+from .obscurance import obscurance
 from .refine import RefinedSurface
 
 # d_max, the reach of rho (eq. 3).  Calibrated against the paper's Table 1
@@ -125,38 +126,55 @@ class GrooveState:
         return mid.with_control_points(mid.control_points - depth * self.frame.k)
 
 
-def groove(surf: BSplineSurface, frame: QRFrame, grid: CodeGrid, ck: CodeKnots,
-           rs: RefinedSurface, *, ob_lim: float, max_offsets: int, local_offsets: int,
+def groove(surface: BSplineSurface, frame: QRFrame, grid: CodeGrid, knots: CodeKnots,
+           refined: RefinedSurface, *, ob_lim: float, max_offsets: int, local_offsets: int,
            thickness: Callable[[np.ndarray], np.ndarray] | None = None,
            d_max: float | None = None, n_rays: int = N_RAYS,
-           progress: Callable[[str], None] | None = None) -> GrooveResult:
-    st = GrooveState(surf, frame, grid, ck, rs, d_max=d_max, n_rays=n_rays)
+           progress: Callable[[str], None] | None = None,
+           accept: Callable[[GrooveResult], bool] | None = None) -> GrooveResult:
+    """Groove the code: global offsets of l_m until N_lim reaches half the
+    offset points, then `local_offsets` rounds on the points still at
+    W >= ob_lim (the paper).
+
+    accept, if given, judges each finished groove (say: does the rendered
+    code decode?).  While it says no, the loop goes on, one offset at a time:
+    global ones up to max_offsets in all, then up to local_offsets more local
+    rounds, and it fails when none is accepted within those limits."""
+    st = GrooveState(surface, frame, grid, knots, refined, d_max=d_max, n_rays=n_rays)
     lm, n = st.lm, st.n
     say = progress or (lambda s: None)
 
-    def check_thickness() -> float:
+    def check_thickness(why: str) -> float:
         if thickness is None:
             return np.inf
         pts, _ = st.points()
         left = thickness(frame.to_world(pts[:, 0], pts[:, 1], pts[:, 2]))
         if left.min() < lm:
-            raise QR3DError(None, "qr.max_offsets", f"the grooves would break through the part: "
-                            f"{st.d.max():.2f} mm deep, they leave {max(left.min(), 0):.2f} mm of "
-                            f"material, less than one module ({lm:g} mm); lower ob_lim or "
-                            "max_offsets, or move the code where the part is thicker")
+            raise QR3DError(None, "qr.max_offsets", f"{why}: {st.d.max():.2f} mm deep, they leave "
+                            f"{max(left.min(), 0):.2f} mm of material, less than one module "
+                            f"({lm:g} mm); lower ob_lim or max_offsets, or move the code where "
+                            "the part is thicker")
         return float(left.min())
 
     steps: list[Step] = []
 
-    def step(kind: str, which=None):
+    def step(kind: str, which=None, why: str = "the grooves would break through the part"):
         st.deepen(which)
-        thick = check_thickness()
+        thick = check_thickness(why)
         w = st.obscurance()
         n_lim = int((w < ob_lim).sum())
         steps.append(Step(kind, n_lim, 100.0 * n_lim / n))
         say(f"{kind} offset {sum(s.kind == kind for s in steps)}: depth {st.d.max():.2f} mm, "
             f"N_lim {n_lim}/{n} ({100.0 * n_lim / n:.1f} %)")
         return w, n_lim, thick
+
+    def result(w, thick, n_lim_global, n_lim_local) -> GrooveResult:
+        n_global = sum(s.kind == "global" for s in steps)
+        n_local = len(steps) - n_global
+        pts, _ = st.points()
+        return GrooveResult(st.grooved(), st.d.reshape(st.shape).copy(), st.mask, pts, w,
+                            refined.planar[st.mask], n_global, n_local, n_lim_global,
+                            n_lim_local, list(steps), st.d_max, st.field(), thick)
 
     while True:
         w, n_lim, thick = step("global")
@@ -167,17 +185,40 @@ def groove(surf: BSplineSurface, frame: QRFrame, grid: CodeGrid, ck: CodeKnots,
                             f"({max_offsets * lm:.2f} mm deep) only {n_lim} of {n} offset points "
                             f"({100 * n_lim / n:.1f} %) are darker than ob_lim = {ob_lim:g}; "
                             "half are needed: raise max_offsets or ob_lim")
-    n_global, n_lim_global = len(steps), 100.0 * n_lim / n
+    n_lim_global = 100.0 * n_lim / n
     for _ in range(local_offsets):
         still = w >= ob_lim
         if not still.any():
             break
         w, n_lim, thick = step("local", still)
-    pts, _ = st.points()
-    return GrooveResult(st.grooved(), st.d.reshape(st.shape), st.mask, pts, w,
-                        rs.planar[st.mask], n_global, len(steps) - n_global, n_lim_global,
-                        100.0 * n_lim / n if local_offsets else None, steps, st.d_max,
-                        st.field(), thick)
+    n_lim_local = 100.0 * n_lim / n if local_offsets else None
+    res = result(w, thick, n_lim_global, n_lim_local)
+    if accept is None:
+        return res
+
+    def verdict(r: GrooveResult) -> bool:
+        ok = accept(r)
+        say(f"check after {r.global_offsets} global + {r.local_offsets} local offsets: "
+            f"{'readable' if ok else 'not readable'}")
+        return ok
+
+    why = "the code does not read before the grooves would break through the part"
+    while not verdict(res):
+        if res.global_offsets < max_offsets:
+            w, n_lim, thick = step("global", why=why)
+        elif res.local_offsets < local_offsets and (still := w >= ob_lim).any():
+            w, n_lim, thick = step("local", still, why=why)
+        else:
+            raise QR3DError(None, "qr.max_offsets", f"the code does not read after "
+                            f"{res.global_offsets} global and {res.local_offsets} local offsets: "
+                            "raise qr.max_offsets or qr.local_offsets")
+        # N_lim % after the global offsets while no local one is done, else after the local ones
+        if steps[-1].kind == "global" and res.local_offsets == 0:
+            n_lim_global = steps[-1].percent
+        elif res.local_offsets or steps[-1].kind == "local":
+            n_lim_local = steps[-1].percent
+        res = result(w, thick, n_lim_global, n_lim_local)
+    return res
 
 
 def _field_geometry(grid: CodeGrid, lm: float):

@@ -1,13 +1,15 @@
 """Embed a part's QR code: steps 1-5 of the paper, part in, part out.
 
-The result is a valid qr3d-part/1 document in which the carrying surface
-is replaced by its five patches (the middle one grooved) and `qr.embedded`
-records what was done, so no command embeds the code twice.
+`embed` hands on the embedded `Part`: the carrying surface replaced by its
+five patches (the middle one grooved) and `qr.embedded` (an `EmbeddedCode`)
+recording what was done, so no stage embeds the code twice.  Everything else
+of the part -- its profile with the command line's --set, its overrides --
+is the part's as given.
 """
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -17,7 +19,7 @@ import numpy as np
 from .. import __version__
 from ..bspline import BSplineSurface
 from ..errors import QR3DError
-from ..part import CompositeSurface, Part, Slab
+from ..model import CompositeSurface, EmbeddedCode, Part, Slab
 from ..projection import closest_point
 from ..qrcode import qr_matrix
 from .frame import QRFrame, build_frame
@@ -30,9 +32,13 @@ MAX_VIEW_ANGLE_DEG = 20.0   # the paper saw scanning fail beyond about 20 degree
 QUIET_ZONE_MODULES = 4
 
 
+CODE_PATCH = 2              # left, bottom, middle (the code), top, right
+
+
 @dataclass
 class Embedding:
-    document: dict
+    """The embedded part and how it came about (for reports and pictures)."""
+    part: Part                 # the part with its code grooved in
     grid: CodeGrid
     frame: QRFrame
     knots: CodeKnots
@@ -48,15 +54,6 @@ class Embedding:
         return self.refined.patches(self.grooves.middle)
 
 
-def module_size(part: Part) -> tuple[float, str]:
-    """l_m and how it was chosen: qr.module_mm, else alpha x P_r (the paper)."""
-    q = part.qr
-    if q.module_mm is not None:
-        return float(q.module_mm), "qr.module_mm"
-    pr = part.profile.printer.resolution_mm
-    return q.alpha * pr, f"alpha {q.alpha:g} x P_r {pr:g} mm ({part.profile.name})"
-
-
 def code_centre(surf: BSplineSurface, part: Part) -> tuple[float, float]:
     at = part.qr.at
     if at.uv is not None:
@@ -70,7 +67,10 @@ def slab_thickness(base_z: float) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def embed(part: Part, *, progress: Callable[[str], None] | None = None,
-          d_max: float | None = None) -> Embedding:
+          d_max: float | None = None,
+          accept: Callable[[Embedding], bool] | None = None) -> Embedding:
+    """Steps 1-5 on the part's code surface.  accept, if given, judges every
+    finished groove (see groove.groove): the offsets go on until it says yes."""
     t0 = time.perf_counter()
     q = part.qr
     if q is None:
@@ -81,7 +81,7 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     if isinstance(surf, CompositeSurface):
         raise QR3DError(None, f"surfaces.{q.surface}", "the code's surface must be a single "
                         "B-spline patch to embed into, not a composite surface")
-    lm, _ = module_size(part)
+    lm, _ = q.module_size(part.profile)
     grid = CodeGrid(qr_matrix(q.data, q.ecc, q.version), lm)
     say = progress or (lambda s: None)
     say(f"code {grid.n}x{grid.n}, module {lm:g} mm, {grid.size_mm:.1f} mm square")
@@ -108,35 +108,38 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     if thickness is None:
         from .thickness import closed_thickness
         thickness = closed_thickness(part, q.surface, frame.k)
+
+    def embedding(gr: GrooveResult) -> Embedding:
+        emb = Embedding(part, grid, frame, ck, rs, gr, surf, uv0,
+                        time.perf_counter() - t0, warnings)
+        emb.part = embedded_part(part, emb)
+        return emb
+
     gr = groove(surf, frame, grid, ck, rs, ob_lim=q.ob_lim, max_offsets=q.max_offsets,
-                local_offsets=q.local_offsets, thickness=thickness, d_max=d_max, progress=say)
-    seconds = time.perf_counter() - t0
-    emb = Embedding({}, grid, frame, ck, rs, gr, surf, uv0, seconds, warnings)
-    emb.document = embedded_document(part, emb)
-    return emb
+                local_offsets=q.local_offsets, thickness=thickness, d_max=d_max, progress=say,
+                accept=None if accept is None else (lambda g: accept(embedding(g))))
+    return embedding(gr)
 
 
-def embedded_document(part: Part, emb: Embedding) -> dict:
-    """The part as written by `qr3d embed`: the carrying surface replaced by
-    its five patches (left, bottom, middle = grooved code, top, right)."""
-    from ..part import part_to_dict, surface_to_dict
-
-    doc = copy.deepcopy(part_to_dict(part))
-    name = part.qr.surface
-    doc["surfaces"][name] = surface_to_dict(CompositeSurface(tuple(emb.patches)))
+def embedded_part(part: Part, emb: Embedding) -> Part:
+    """The part with the carrying surface replaced by its five patches (left,
+    bottom, middle = grooved code, top, right) and the embedding's record."""
     gr, f = emb.grooves, emb.frame
-    doc["qr"]["embedded"] = {
-        "by": f"qr3d {__version__}",
-        "version": int((emb.grid.n - 17) // 4),
-        "modules": emb.grid.n,
-        "module_mm": emb.grid.module_mm,
-        "code_patch": 2,
-        "frame_origin": f.origin.tolist(), "frame_x": f.i.tolist(),
-        "frame_y": f.j.tolist(), "frame_k": f.k.tolist(),
-        "global_offsets": gr.global_offsets, "local_offsets": gr.local_offsets,
-        "n_lim_percent": round(gr.n_lim_global, 2),
-        "n_lim_local_percent": None if gr.n_lim_local is None else round(gr.n_lim_local, 2),
-        "max_depth_mm": float(gr.depth.max()),
-        "d_max_mm": gr.d_max,
-    }
-    return doc
+    record = EmbeddedCode(
+        by=f"qr3d {__version__}",
+        version=int((emb.grid.n - 17) // 4),
+        modules=emb.grid.n,
+        module_mm=emb.grid.module_mm,
+        code_patch=CODE_PATCH,
+        frame_origin=tuple(f.origin.tolist()), frame_x=tuple(f.i.tolist()),
+        frame_y=tuple(f.j.tolist()), frame_k=tuple(f.k.tolist()),
+        global_offsets=gr.global_offsets, local_offsets=gr.local_offsets,
+        n_lim_percent=round(gr.n_lim_global, 2),
+        n_lim_local_percent=None if gr.n_lim_local is None else round(gr.n_lim_local, 2),
+        max_depth_mm=float(gr.depth.max()),
+        d_max_mm=gr.d_max,
+    )
+    surfaces = dict(part.surfaces)
+    surfaces[part.qr.surface] = CompositeSurface(tuple(emb.patches))
+    qr = dataclasses.replace(part.qr, embedded=record, center_uv=emb.uv0, center_patch=CODE_PATCH)
+    return dataclasses.replace(part, surfaces=surfaces, qr=qr)

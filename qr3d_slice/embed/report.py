@@ -47,13 +47,19 @@ def report_dict(emb: Embedding, ob_lim: float, n_offmax: int, name: str, *,
     return rep
 
 
+def _cell(v, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
 def table1(rep: dict) -> str:
-    """The paper's Table 1 row(s) for this run, as text."""
+    """The paper's Table 1 row for this run, as text ("-" where a figure is
+    unknown, e.g. the time of an embedding read back from a file)."""
     head = ("model", "# of modules", "Ob_lim", "# of offsets", "N_lim (%)", "N_offmax",
             "N_lim (%) local", "time (s)")
-    local = "-" if rep["n_lim_local_percent"] is None else f"{rep['n_lim_local_percent']:.1f}"
-    row = (rep["model"], rep["modules"], f"{rep['ob_lim']:g}", str(rep["global_offsets"]),
-           f"{rep['n_lim_percent']:.1f}", str(rep["n_offmax"]), local, f"{rep['time_s']:.2f}")
+    row = (str(rep.get("model", "")), str(rep.get("modules", "")), _cell(rep.get("ob_lim"), "g"),
+           _cell(rep.get("global_offsets"), "d"), _cell(rep.get("n_lim_percent"), ".1f"),
+           _cell(rep.get("n_offmax"), "d"), _cell(rep.get("n_lim_local_percent"), ".1f"),
+           _cell(rep.get("time_s"), ".2f"))
     widths = [max(len(a), len(b)) for a, b in zip(head, row)]
     line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()
     return "\n".join([line(head), line(row)])

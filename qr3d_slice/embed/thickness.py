@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..part import Part, surface_patches
+from ..model import Part, surface_patches
 from ..tessellate import tessellate
 
 TESS_TOL = 0.02  # mm: the walls' position matters to well under a module

@@ -1,8 +1,8 @@
 """The obscurance tracer compiled with numba: one loop per ray (the default).
 
-`first_hit_numba(field, origins, dirs, t_max)` is `obscurance.first_hit`
+`first_hit_numba(field, origins, dirs, t_max)` is `trace_numpy.first_hit`
 written as a compiled per-ray loop: the same exact algorithm (see the
-docstring of `obscurance`), the same results to rounding (the tests hold it
+docstring of `trace_numpy`), the same results to rounding (the tests hold it
 to 1e-9 against the numpy tracer and the brute-force reference).  Each ray:
 
 1. clip its parameter range to [0, t_max] and to the grid box (slab test);
@@ -52,6 +52,7 @@ import numpy as np
 from numba import prange
 
 from ..jit import njit as _njit
+from .height_field import check_trace_args
 
 __all__ = ["first_hit_numba", "trace_frames", "obscurance_frames", "field_tables"]
 
@@ -360,11 +361,9 @@ def obscurance_frames(field, origins, tt, bb, nn, local, d_max: float, b: float)
 def first_hit_numba(field, origins, dirs, t_max: float) -> np.ndarray:
     """Ray parameter t of the first entering hit in [0, t_max], inf if none: (M,).
 
-    `obscurance.first_hit` compiled: rays o + t d, (M, 3) each (d unit for t
+    `trace_numpy.first_hit` compiled: rays o + t d, (M, 3) each (d unit for t
     to be a distance); same semantics, same results to rounding.
     """
-    from .obscurance import _check_trace_args  # (obscurance imports this module)
-
-    o, d = _check_trace_args(origins, dirs, t_max)
+    o, d = check_trace_args(origins, dirs, t_max)
     zero = np.zeros_like(d)
     return trace_frames(field, o, d, zero, zero, np.array([[1.0, 0.0, 0.0]]), float(t_max))[:, 0]

@@ -9,7 +9,7 @@
 * `order_loops`: every node then has one successor and one predecessor;
   the loops are ordered by list ranking (pointer jumping), vectorised.
 * `rings_to_polygons`: loops are counter-clockwise around material and
-  clockwise around holes (contours.py); each hole goes to the smallest
+  clockwise around holes (marching.py); each hole goes to the smallest
   outer loop containing it.  The result is checked with shapely; an invalid
   result is only repaired with make_valid after a warning that says so.
 """

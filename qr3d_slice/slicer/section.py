@@ -2,14 +2,14 @@
 
 Each plane is intersected with the B-spline surfaces themselves, not with a
 tessellation: contours z(u, v) = h in every patch's parameter domain
-(contours.py), pieces chained into loops (loops.py), loops into shapely
+(slice_grid.py, marching.py, chords.py), pieces chained into loops (loops.py), loops into shapely
 polygons with holes (counter-clockwise outer loops, clockwise holes).
 
 Accuracy.  Every vertex lies on its surface and plane (|z - h| <= 1e-9 mm,
 typically 1e-12), a wall vertex of a slab on the boundary curve, and every
 chord is within chord_tol (the profile's chord_tol_mm, 1 um by default) of
 the true section curve: chords are halved, with the new point on the curve,
-until the end tangents say so (contours.chord_ok, accepted at 0.95 x
+until the end tangents say so (chords.chord_ok, accepted at 0.95 x
 chord_tol).  The one exception is documented where it is made: where a
 marching cell holds two branches of a contour that pass closer than the
 grid resolves (a ridge or valley between them lower than chord_tol, as on
@@ -43,10 +43,11 @@ import shapely
 from shapely.geometry import MultiPolygon
 
 from ..errors import QR3DError
-from ..solid import SolidSpec
-from .contours import (CONTOUR, SliceGrid, arc_midpoints, chord_height_error, chord_ok,
-                       make_grid, patch_contours, with_lines)
+from ..model import SolidSpec
+from .chords import arc_midpoints, chord_height_error, chord_ok
 from .loops import LINK, SectionWarning, link_terminals, order_loops, rings_to_polygons
+from .marching import CONTOUR, patch_contours
+from .slice_grid import SliceGrid, make_grid, with_lines
 
 EPS_H = 1e-9            # planes are moved down by this much (mm): see the module docstring
 DEFAULT_CHORD_TOL = 0.001
@@ -382,36 +383,16 @@ class Slicer:
                 for o, s, i in zip(outs, shapes, ints)], fails
 
 
-def _spec(spec_or_part) -> SolidSpec:
-    if isinstance(spec_or_part, SolidSpec):
-        return spec_or_part
-    return SolidSpec.from_part(spec_or_part)
-
-
-def _tol(spec_or_part, chord_tol: float | None) -> float:
-    if chord_tol is not None:
-        return float(chord_tol)
-    profile = getattr(spec_or_part, "profile", None)
-    tol = getattr(getattr(profile, "process", None), "chord_tol_mm", None)
-    return float(tol) if tol else DEFAULT_CHORD_TOL
-
-
-def slicer_for(spec_or_part, chord_tol: float | None = None) -> Slicer:
-    """A Slicer for a SolidSpec or a part.Part (chord_tol: the part's profile
-    process.chord_tol_mm unless given; 0.001 mm for a bare spec)."""
-    return Slicer(_spec(spec_or_part), _tol(spec_or_part, chord_tol))
-
-
-def sections(spec, zs, chord_tol: float | None = None) -> list[MultiPolygon]:
+def sections(spec: SolidSpec, zs, chord_tol: float = DEFAULT_CHORD_TOL) -> list[MultiPolygon]:
     """The solid's sections with the planes z = zs (any order): MultiPolygons."""
-    return slicer_for(spec, chord_tol).sections(zs)
+    return Slicer(spec, chord_tol).sections(zs)
 
 
-def section(spec, z: float, chord_tol: float | None = None) -> MultiPolygon:
+def section(spec: SolidSpec, z: float, chord_tol: float = DEFAULT_CHORD_TOL) -> MultiPolygon:
     """The solid's section with the plane z (a shapely MultiPolygon)."""
     return sections(spec, [z], chord_tol)[0]
 
 
-def section_contours(spec, zs, chord_tol: float | None = None) -> list[LayerContours]:
+def section_contours(spec: SolidSpec, zs, chord_tol: float = DEFAULT_CHORD_TOL) -> list[LayerContours]:
     """The oriented loops (with parameters per vertex) of each plane."""
-    return slicer_for(spec, chord_tol).contours(zs)
+    return Slicer(spec, chord_tol).contours(zs)

@@ -7,19 +7,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qr3d_slice.check import render as R
+from qr3d_slice.check.camera import classify_modules
 from qr3d_slice.check.decode import check_scene
+from qr3d_slice.check.embedded import scene_from_embedding, scene_of_embedded
+from qr3d_slice.check.scene import field_geometry, scene_from_gcode
 from qr3d_slice.cli import main
-from qr3d_slice.part import part_from_dict
-from test_render import invert_data_modules
+from qr3d_slice.embed.report import report_dict
+from qr3d_slice.partfile import part_from_dict, part_to_dict
+from qr3d_slice.pipeline import embed_code
+from support.codes import invert_data_modules
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def example_doc(name: str, **qr) -> dict:
     doc = json.loads((EXAMPLES / f"{name}.json").read_text())
-    if name == "tablet":
-        doc["qr"]["ob_lim"] = 0.2       # 0.15 grooves deeper than the tablet is thick
     doc["qr"].update(qr)
     return doc
 
@@ -29,11 +31,25 @@ def example(name: str, sets=None, **qr):
                           sets=sets)
 
 
+def scene_for(part):
+    """(Scene, Embedding or None), as `qr3d check` makes them: an embedded
+    part from its record, another embedded in memory first."""
+    if part.qr.embedded is not None:
+        return scene_of_embedded(part), None
+    emb = embed_code(part)
+    rep = report_dict(emb, part.qr.ob_lim, part.qr.local_offsets, part.name, points=False)
+    return scene_from_embedding(emb, part.qr.data, name=part.name, report=rep), emb
+
+
+def embedded_json(emb) -> str:
+    return json.dumps(part_to_dict(emb.part))
+
+
 @pytest.fixture(scope="module")
 def checked():
     out = {}
     for name in ("wave", "puck", "tablet"):
-        sc, emb = R.scene_for_part(example(name))
+        sc, emb = scene_for(example(name))
         out[name] = (sc, emb, check_scene(sc))
     return out
 
@@ -54,7 +70,7 @@ def test_examples_read_at_their_default_settings(checked, name):
 @pytest.fixture(scope="module")
 def one_offset_wave():
     """One global offset of l_m (max_offsets 1, ob_lim 0.99 stops there)."""
-    return R.scene_for_part(example("wave", max_offsets=1, ob_lim=0.99))
+    return scene_for(example("wave", max_offsets=1, ob_lim=0.99))
 
 
 def test_one_offset_groove_does_not_read(one_offset_wave):
@@ -72,7 +88,7 @@ def test_forty_percent_of_modules_inverted_does_not_read(monkeypatch, checked):
     monkeypatch.setattr(pipeline, "qr_matrix",
                         lambda *a, **k: invert_data_modules(real(*a, **k), 0.4))
     part = example("wave")
-    sc, emb = R.scene_for_part(part)
+    sc, emb = scene_for(part)
     assert (emb.grid.matrix != checked["wave"][0].grid.matrix).mean() > 0.25
     res = check_scene(sc)
     assert not res.readable
@@ -82,12 +98,12 @@ def test_forty_percent_of_modules_inverted_does_not_read(monkeypatch, checked):
 def test_embedded_file_is_rebuilt_from_its_code_patch(checked):
     """An embedded part (qr.embedded) gives the same field as the embedding."""
     sc, emb, res = checked["puck"]
-    doc = emb.document
+    doc = json.loads(embedded_json(emb))
     part = part_from_dict(doc, file="puck.embedded.json", base_dir=EXAMPLES, geometry=False)
-    sc2, emb2 = R.scene_for_part(part)
+    sc2, emb2 = scene_for(part)
     assert emb2 is None and sc2.report["global_offsets"] == emb.grooves.global_offsets
     a, b = sc.field, sc2.field
-    x0, dx, n = R.field_geometry(sc.grid)
+    x0, dx, n = field_geometry(sc.grid)
     xs = x0 + dx * np.arange(n)
     gx, gy = np.meshgrid(xs, xs, indexing="ij")
     ha, hb = a.height(gx, gy), b.height(gx, gy)
@@ -97,14 +113,14 @@ def test_embedded_file_is_rebuilt_from_its_code_patch(checked):
     assert np.median(np.abs(ha - hb)[both]) < 1e-3
     res2 = check_scene(sc2)
     assert res2.readable
-    assert np.array_equal(R.classify_modules(res2.rendering.module_mean),
-                          R.classify_modules(res.rendering.module_mean))
+    assert np.array_equal(classify_modules(res2.rendering.module_mean),
+                          classify_modules(res.rendering.module_mean))
 
 
 def test_cli(tmp_path, checked, capsys):
     sc, emb, _ = checked["puck"]
     path = tmp_path / "puck.embedded.json"
-    path.write_text(json.dumps(emb.document))
+    path.write_text(embedded_json(emb))
     png = tmp_path / "view.png"
     assert main(["check", str(path), "--png", str(png), "--material", "yellow"]) == 0
     out = capsys.readouterr().out
@@ -126,7 +142,7 @@ def test_cli_unreadable_exits_3(tmp_path, capsys, one_offset_wave):
     """(The puck, flat and small, still reads with one offset: the wave does not.)"""
     _, emb = one_offset_wave
     path = tmp_path / "shallow.json"
-    path.write_text(json.dumps(emb.document))
+    path.write_text(embedded_json(emb))
     assert main(["check", str(path)]) == 3
     out = capsys.readouterr().out
     assert "readable: NO" in out and "FAILED" in out
@@ -144,12 +160,12 @@ def test_gcode_rendering_agrees_with_the_surface(sliced_puck, tmp_path):
     from qr3d_slice.roads import read_roads
 
     res = sliced_puck
-    sc, _ = R.scene_for_part(res.part)
-    g = R.scene_from_gcode(sc, read_roads(res.gcode))
+    sc, _ = scene_for(res.part)
+    g = scene_from_gcode(sc, read_roads(res.gcode))
     assert g.source == "gcode"
     a, b = check_scene(sc), check_scene(g)
-    ca = R.classify_modules(a.rendering.module_mean)
-    cb = R.classify_modules(b.rendering.module_mean)
+    ca = classify_modules(a.rendering.module_mean)
+    cb = classify_modules(b.rendering.module_mean)
     assert (ca == cb).mean() > 0.97
     assert (cb == sc.grid.matrix).mean() > 0.97
     # and the command reads the G-code
@@ -162,15 +178,15 @@ def test_gcode_rendering_agrees_with_the_surface(sliced_puck, tmp_path):
 
 def test_embed_until_readable_offsets_past_a_too_shallow_groove():
     """ob_lim 0.99 stops the embedding after 1 offset (unreadable, above);
-    the loop offsets on until the picture reads, and the document says so."""
-    from qr3d_slice.check.decode import embed_until_readable
-    emb, res = embed_until_readable(example("wave", max_offsets=6, ob_lim=0.99))
-    assert res.readable
+    the loop offsets on until the picture reads, and the record says so."""
+    emb = embed_code(example("wave", max_offsets=6, ob_lim=0.99), until_readable=True)
+    sc, _ = scene_for(emb.part)
+    assert check_scene(sc).readable
     assert 1 < emb.grooves.global_offsets <= 6
-    e = emb.document["qr"]["embedded"]
-    assert e["global_offsets"] == emb.grooves.global_offsets
-    assert e["max_depth_mm"] == pytest.approx(emb.grooves.global_offsets * 1.2)
+    e = emb.part.qr.embedded
+    assert e.global_offsets == emb.grooves.global_offsets
+    assert e.max_depth_mm == pytest.approx(emb.grooves.global_offsets * 1.2)
     # the limit is honoured
     from qr3d_slice.errors import QR3DError
     with pytest.raises(QR3DError, match="does not read"):
-        embed_until_readable(example("wave", max_offsets=1, ob_lim=0.99))
+        embed_code(example("wave", max_offsets=1, ob_lim=0.99), until_readable=True)

@@ -7,13 +7,17 @@ import types
 import numpy as np
 import pytest
 
-from qr3d_slice.check import render as R
+from qr3d_slice.check.camera import (MATERIALS, classify_modules, field_gradient, material_rgb,
+                                     png_bytes, render)
 from qr3d_slice.check.decode import check_scene, decode, detectors, verdict
+from qr3d_slice.check.scene import Scene, field_from_roads, field_geometry
 from qr3d_slice.embed.frame import QRFrame
 from qr3d_slice.embed.grid import CodeGrid
-from qr3d_slice.embed.obscurance import HeightField, obscurance
+from qr3d_slice.embed.height_field import HeightField
+from qr3d_slice.embed.obscurance import obscurance
 from qr3d_slice.errors import QR3DError
 from qr3d_slice.qrcode import qr_matrix
+from support.codes import invert_data_modules
 
 DATA = "QR3D CHECK"
 LM = 1.2
@@ -22,28 +26,15 @@ FRAME = QRFrame(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.ar
 
 def grooved_field(grid: CodeGrid, depth: float) -> HeightField:
     """A flat top with every dark module a pit `depth` deep (one-sample walls)."""
-    x0, dx, n = R.field_geometry(grid)
+    x0, dx, n = field_geometry(grid)
     xs = x0 + dx * np.arange(n)
     gx, gy = np.meshgrid(xs, xs, indexing="ij")
     return HeightField(x0, x0, dx, -depth * grid.dark_at(gx, gy))
 
 
-def scene(matrix=None, depth=4 * LM, data=DATA) -> R.Scene:
+def scene(matrix=None, depth=4 * LM, data=DATA) -> Scene:
     grid = CodeGrid(qr_matrix(DATA, "M") if matrix is None else matrix, LM)
-    return R.Scene(grid, FRAME, grooved_field(grid, depth), data, 1000.0, 64, "synthetic")
-
-
-def invert_data_modules(matrix: np.ndarray, fraction: float, seed: int = 1) -> np.ndarray:
-    """`fraction` of the modules outside the finder patterns (and their
-    separators) and the timing lines inverted."""
-    n = matrix.shape[0]
-    r, c = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    finder = ((r < 8) & (c < 8)) | ((r < 8) & (c >= n - 8)) | ((r >= n - 8) & (c < 8))
-    free = np.flatnonzero(~finder & (r != 6) & (c != 6))
-    pick = np.random.default_rng(seed).choice(free, int(round(fraction * free.size)), replace=False)
-    out = matrix.copy().ravel()
-    out[pick] = ~out[pick]
-    return out.reshape(n, n)
+    return Scene(grid, FRAME, grooved_field(grid, depth), data, 1000.0, 64, "synthetic")
 
 
 @pytest.fixture(scope="module")
@@ -53,21 +44,21 @@ def deep():
 
 
 def test_material_colours():
-    assert np.allclose(R.material_rgb(None), 1.0)
-    assert np.allclose(R.material_rgb("Yellow"), R.MATERIALS["yellow"])
-    assert np.allclose(R.material_rgb("#ff8000"), [1.0, 128 / 255, 0.0])
+    assert np.allclose(material_rgb(None), 1.0)
+    assert np.allclose(material_rgb("Yellow"), MATERIALS["yellow"])
+    assert np.allclose(material_rgb("#ff8000"), [1.0, 128 / 255, 0.0])
     for bad in ("mauve", "#12345", "#gggggg"):
         with pytest.raises(QR3DError, match="--material"):
-            R.material_rgb(bad)
+            material_rgb(bad)
 
 
 def test_minmod_gradient_keeps_walls_off_flat_samples():
     x = np.arange(10.0)
     ramp = np.tile(0.5 * x[:, None], (1, 4))
-    gx, gy = R.field_gradient(ramp, 1.0)
+    gx, gy = field_gradient(ramp, 1.0)
     assert np.allclose(gx[1:-1], 0.5) and np.allclose(gy, 0.0)
     step = np.tile(np.where(x < 5, 0.0, -3.0)[:, None], (1, 4))
-    gx, _ = R.field_gradient(step, 1.0)
+    gx, _ = field_gradient(step, 1.0)
     assert np.allclose(gx, 0.0)                        # top and floor stay flat
 
 
@@ -79,7 +70,7 @@ def test_adaptive_obscurance_matches_tracing_every_pixel(deep):
     pick = rng.choice(np.flatnonzero(ok.ravel()), 3000, replace=False)
     hit = r.hit.reshape(-1, 3)[pick]
     fld = sc.field
-    gx, gy = R.field_gradient(fld.heights, fld.dx)
+    gx, gy = field_gradient(fld.heights, fld.dx)
     from scipy.ndimage import map_coordinates
     ci, cj = (hit[:, 0] - fld.x0) / fld.dx, (hit[:, 1] - fld.y0) / fld.dx
     n = np.column_stack([-map_coordinates(gx, [ci, cj], order=1, mode="nearest"),
@@ -98,16 +89,16 @@ def test_deep_code_reads_with_positive_contrast(deep):
     assert any(d.ok and d.name == "WeChatQRCode" for d in res.results) or "WeChatQRCode" not in detectors()
     st = res.stats
     assert st["contrast"] > 0.1 and st["misread_modules"] == 0
-    assert np.array_equal(R.classify_modules(res.rendering.module_mean), sc.grid.matrix)
+    assert np.array_equal(classify_modules(res.rendering.module_mean), sc.grid.matrix)
     # the picture: 8 px per module over the code and 4 modules of quiet zone
     assert res.rendering.rgb.shape == ((sc.grid.n + 8) * 8, (sc.grid.n + 8) * 8, 3)
 
 
 def test_rendering_is_reproducible_and_seeded(deep):
     sc, res = deep
-    again = R.render(sc)
+    again = render(sc)
     assert np.array_equal(again.rgb, res.rendering.rgb)
-    other = R.render(sc, seed=7)
+    other = render(sc, seed=7)
     assert not np.array_equal(other.rgb, res.rendering.rgb)
 
 
@@ -138,7 +129,7 @@ def test_tilted_view_is_foreshortened_and_still_reads_a_little_off_axis(deep):
 
 def test_yellow_is_darker_in_grey_than_white(deep):
     sc, res = deep
-    y = R.render(sc, material="yellow")
+    y = render(sc, material="yellow")
     assert y.rgb[..., 2].mean() < 0.3 * res.rendering.rgb[..., 2].mean()
     assert y.gray.mean() < res.rendering.gray.mean()
 
@@ -146,16 +137,16 @@ def test_yellow_is_darker_in_grey_than_white(deep):
 def test_bad_tilt_and_empty_field():
     sc = scene()
     with pytest.raises(QR3DError, match="tilt"):
-        R.render(sc, tilt_deg=85)
-    empty = R.Scene(sc.grid, FRAME, HeightField(0, 0, 1, np.full((3, 3), np.nan)), DATA, 1000.0)
+        render(sc, tilt_deg=85)
+    empty = Scene(sc.grid, FRAME, HeightField(0, 0, 1, np.full((3, 3), np.nan)), DATA, 1000.0)
     with pytest.raises(QR3DError, match="no surface"):
-        R.render(empty)
+        render(empty)
 
 
 def test_png_bytes(deep):
     from PIL import Image
     _, res = deep
-    im = Image.open(io.BytesIO(R.png_bytes(res.rendering)))
+    im = Image.open(io.BytesIO(png_bytes(res.rendering)))
     assert im.size == res.rendering.rgb.shape[1::-1] and im.mode == "RGB"
 
 
@@ -202,8 +193,8 @@ def test_field_from_roads_maps_machine_to_frame(monkeypatch):
     fake.top_height = top_height
     monkeypatch.setitem(sys.modules, "qr3d_slice.roads", fake)
     roads = types.SimpleNamespace(placement=place)
-    got = R.field_from_roads(roads, frame, grid)
-    x0, dx, n = R.field_geometry(grid)
+    got = field_from_roads(roads, frame, grid)
+    x0, dx, n = field_geometry(grid)
     assert got.shape == (n, n) and got.x0 == x0
     xs = x0 + dx * np.arange(n)
     gx, gy = np.meshgrid(xs, xs, indexing="ij")

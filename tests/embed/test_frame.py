@@ -4,7 +4,7 @@ import numpy as np
 
 from qr3d_slice.bspline import BSplineSurface
 from qr3d_slice.embed.frame import build_frame
-from test_bspline import example_surface
+from support.surfaces import example_surface
 
 
 def plane(normal_tilt_deg=20.0):

@@ -13,9 +13,9 @@ import pytest
 from scipy import integrate
 
 from qr3d_slice.embed.halton import hemisphere_directions
-from qr3d_slice.embed.obscurance import (HeightField, first_hit, first_hit_bruteforce,
-                                         obscurance, obscurance_bruteforce, ray_distances,
-                                         rho)
+from qr3d_slice.embed.height_field import HeightField
+from qr3d_slice.embed.obscurance import obscurance, obscurance_bruteforce, ray_distances, rho
+from qr3d_slice.embed.trace_numpy import first_hit, first_hit_bruteforce
 
 B = 0.1
 UP = np.array([[0.0, 0.0, 1.0]])
@@ -434,7 +434,7 @@ def test_dda_equals_bruteforce(seed):
 
 def test_dda_chunks_and_stragglers(monkeypatch):
     # small chunks whose last rays are walked again in a joint pass: same hits
-    import qr3d_slice.embed.obscurance as ob
+    import qr3d_slice.embed.trace_numpy as ob
     f = random_field(12)
     o, d = _random_rays(3000, 2)
     ref = first_hit(f, o, d, 3.0)

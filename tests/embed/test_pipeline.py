@@ -2,26 +2,18 @@
 zone, the grooves reproduce the QR matrix module for module, seen along -k,
 and the result is a part file that reads again."""
 
-import copy
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from qr3d_slice.embed.pipeline import embed
 from qr3d_slice.errors import QR3DError
-from qr3d_slice.part import part_from_dict
-from qr3d_slice.projection import closest_point, project_along
-
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+from qr3d_slice.partfile import part_from_dict, part_to_dict
+from qr3d_slice.projection import closest_point
+from support.embedding import load, module_depths
+from support.parts import EXAMPLES
 TRANSIENT_TOL_MM = 0.005   # deviation of the re-netted middle patch from the original
-
-
-def load(name, **qr):
-    doc = json.loads((EXAMPLES / f"{name}.json").read_text())
-    doc["qr"].update(qr)
-    return part_from_dict(doc, file=f"{name}.json", base_dir=EXAMPLES)
 
 
 @pytest.fixture(scope="module")
@@ -32,8 +24,9 @@ def wave():
 
 @pytest.fixture(scope="module")
 def tablet():
-    # The paper's TABLET: Ob_lim 0.20 -> 2 offsets (here 3).  At the example's
-    # 0.15 it needs 4, which this 4-7 mm thin tablet cannot take (see notes).
+    # The paper's TABLET: Ob_lim 0.20 -> 2 offsets (here 3).  The example asks
+    # 0.18 (3 in the paper); 0.15 needs 4, which this 4-7 mm thin tablet
+    # cannot take (see docs/embedding.md).
     part = load("tablet", ob_lim=0.20)
     return part, embed(part)
 
@@ -42,17 +35,6 @@ def tablet():
 def puck():
     part = load("puck")      # the code's centre is the cap's pole
     return part, embed(part)
-
-
-def module_depths(emb):
-    """Depth of the embedded surface below the original at every module
-    centre, measured along -k from the planar code grid."""
-    x, y = emb.grid.module_centres()
-    gamma = emb.frame.to_world(x.ravel(), y.ravel())
-    k = emb.frame.k
-    orig = project_along(emb.original, gamma, k)
-    new = project_along(emb.grooves.middle, gamma, k)
-    return (new.t - orig.t).reshape(x.shape)
 
 
 @pytest.mark.parametrize("fixture", ["wave", "tablet", "puck"])
@@ -116,8 +98,8 @@ def test_obscurance_loop_meets_the_limit(wave):
 
 def test_embedded_document_reads_again_and_is_not_embedded_twice(wave, tmp_path):
     part, emb = wave
-    again = part_from_dict(copy.deepcopy(emb.document), file="embedded.json", base_dir=EXAMPLES)
-    assert again.qr.embedded["modules"] == 33
+    again = part_from_dict(part_to_dict(emb.part), file="embedded.json", base_dir=EXAMPLES)
+    assert again.qr.embedded.modules == 33 and again.qr.embedded.code_patch == 2
     assert len(again.surfaces["top"].patches) == 5
     with pytest.raises(QR3DError, match="embedded already"):
         embed(again)

@@ -5,7 +5,7 @@ import pytest
 
 from qr3d_slice.embed.pipeline import embed
 from qr3d_slice.embed.report import report_dict, table1
-from test_pipeline import load
+from support.embedding import load
 
 
 @pytest.fixture(scope="module")

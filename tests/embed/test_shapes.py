@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from qr3d_slice.embed.pipeline import embed
-from qr3d_slice.part import part_from_dict
-from test_pipeline import module_depths
+from qr3d_slice.partfile import part_from_dict
+from support.embedding import module_depths
 
 
 def slab(surface: dict, *, data="QR3D SHAPE", module_mm=1.0, ob_lim=0.2, max_offsets=6,

@@ -12,9 +12,10 @@ import pytest
 
 from qr3d_slice.embed import obscurance as ob
 from qr3d_slice.embed import trace_numba as tn
-from qr3d_slice.embed.obscurance import (HeightField, first_hit, first_hit_bruteforce,
-                                         first_hit_numba, obscurance, obscurance_bruteforce,
-                                         ray_distances, rho)
+from qr3d_slice.embed.height_field import HeightField
+from qr3d_slice.embed.obscurance import obscurance, obscurance_bruteforce, ray_distances, rho
+from qr3d_slice.embed.trace_numba import first_hit_numba
+from qr3d_slice.embed.trace_numpy import first_hit, first_hit_bruteforce
 
 UP = np.array([[0.0, 0.0, 1.0]])
 

@@ -1,4 +1,4 @@
-"""Fixtures for the printer tests (helpers live in printer_helpers.py)."""
+"""Fixtures for the printer tests (helpers live in support/sim.py)."""
 import pytest
 
 from printer.sample import synthetic_job

@@ -9,7 +9,7 @@ import printer  # noqa: F401
 from printer.progress import Progress
 from printer.gcode import parse_job
 from printer.protocol import frame
-from printer_helpers import fresh_name, sim_url
+from support.sim import fresh_name, sim_url
 
 
 def _open(**params):

@@ -2,7 +2,7 @@
 import pytest
 
 from printer.link import Link, Listener
-from printer_helpers import executed_texts, firmware, fresh_name, job_texts, sim_url, stream
+from support.sim import executed_texts, firmware, fresh_name, job_texts, sim_url, stream
 
 
 class Temps(Listener):

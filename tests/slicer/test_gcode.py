@@ -8,12 +8,12 @@ import pytest
 import shapely
 from shapely.geometry import box
 
-from gcode_parser import parse_gcode
+from support.gcode_parser import parse_gcode
 from qr3d_slice.errors import QR3DError
-from qr3d_slice.gcode import Placement, gcode_from_layers, place, write_gcode
+from qr3d_slice.gcode import Placement, place, write_gcode
 from qr3d_slice.profile import replace_settings
 from qr3d_slice.slicer.toolpaths import build_toolpaths
-from synthetic_parts import (box_layers, cell_coverage, cylinder_layers, pixels_in,
+from support.synthetic_parts import (box_layers, cell_coverage, cylinder_layers, pixels_in,
                              qr_part_layers, stack)
 
 TYPES = {"WALL-OUTER", "WALL-INNER", "SKIN", "FILL", "SUPPORT", "SKIRT"}
@@ -30,7 +30,7 @@ def cyl(profile):
 @pytest.fixture(scope="module")
 def qr(profile):
     layers, holes, white = qr_part_layers(profile, n=4)
-    res = gcode_from_layers(layers, profile, name="qr plate")
+    res = write_gcode(build_toolpaths(layers, profile), profile, name="qr plate")
     return layers, holes, white, res, parse_gcode(res.text)
 
 
@@ -148,10 +148,10 @@ def test_types_and_feeds(profile, cyl):
 
 def test_fan_off_for_abs_and_on_when_asked(profile):
     layers = box_layers(profile, (6.0, 6.0), 0.6)
-    g = parse_gcode(gcode_from_layers(layers, profile, name="b").text)
+    g = parse_gcode(write_gcode(build_toolpaths(layers, profile), profile, name="b").text)
     assert all(s.fan == 0 for s in g.segments) and g.first("M106") is None
     fan = replace_settings(profile, material={"fan_percent": 50})
-    g = parse_gcode(gcode_from_layers(layers, fan, name="b").text)
+    g = parse_gcode(write_gcode(build_toolpaths(layers, fan), fan, name="b").text)
     assert {s.fan for s in g.segments if s.layer == 0} == {0}
     assert {s.fan for s in g.segments if s.layer == 2} == {128}
 
@@ -159,7 +159,7 @@ def test_fan_off_for_abs_and_on_when_asked(profile):
 def test_retraction_over_gaps(profile):
     a, b = box(0, 0, 6, 6), box(16, 0, 22, 6)
     layers = stack(profile, 0.6, lambda z: a.union(b))
-    g = parse_gcode(gcode_from_layers(layers, profile, name="two").text)
+    g = parse_gcode(write_gcode(build_toolpaths(layers, profile), profile, name="two").text)
     m = profile.material
     gap = [t for t in g.travels if t.layer is not None and t.layer >= 0 and t.length_xy > 8.0]
     assert gap and all(t.retracted for t in gap)
@@ -174,7 +174,7 @@ def test_z_hop(profile):
     hop = replace_settings(profile, process={"z_hop_mm": 0.4})
     a, b = box(0, 0, 6, 6), box(16, 0, 22, 6)
     layers = stack(hop, 0.6, lambda z: a.union(b))
-    g = parse_gcode(gcode_from_layers(layers, hop, name="hop").text)
+    g = parse_gcode(write_gcode(build_toolpaths(layers, hop), hop, name="hop").text)
     z = g.layer_z()
     lifted = [t for t in g.travels if t.layer == 2 and t.length_xy > 8.0]
     assert lifted and all(t.z0 == pytest.approx(z[2] + 0.4, abs=1e-3) for t in lifted)
@@ -215,7 +215,7 @@ def test_out_of_the_build_volume_writes_nothing(profile):
     layers = box_layers(profile, (195.0, 20.0), 0.6)   # the raft margin makes it 201 mm
     out = io.StringIO()
     with pytest.raises(QR3DError) as ei:
-        gcode_from_layers(layers, profile, name="big", out=out)
+        write_gcode(build_toolpaths(layers, profile), profile, name="big", out=out)
     assert ei.value.path == "printer.bed_x_mm"
     assert out.getvalue() == ""
     plan = build_toolpaths(box_layers(profile, (10.0, 10.0), 0.6), profile)
@@ -264,7 +264,7 @@ def test_part_not_at_z0_lands_on_the_raft(profile):
     from qr3d_slice.slicer.planes import layer_planes
     planes = layer_planes(profile, 0.6)
     layers = make_layers(planes, [box(0, 0, 8, 8)] * len(planes), z0=7.0)
-    res = gcode_from_layers(layers, profile, name="high")
+    res = write_gcode(build_toolpaths(layers, profile), profile, name="high")
     g = parse_gcode(res.text)
     assert res.placement.dz == pytest.approx(0.9 - 7.0)
     assert g.layer_z()[0] == pytest.approx(0.9 + 0.2, abs=1e-3)

@@ -7,7 +7,7 @@ from shapely.geometry import Point, Polygon, box
 
 from qr3d_slice.slicer.layer import Feature, Road
 from qr3d_slice.slicer.perimeters import generate_perimeters, medial_axis
-from synthetic_parts import cell_coverage, holed_plate, pixels_in, road_area
+from support.synthetic_parts import cell_coverage, holed_plate, pixels_in, road_area
 
 W = 0.4
 

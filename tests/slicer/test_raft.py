@@ -7,7 +7,7 @@ from shapely.geometry import box
 
 from qr3d_slice.slicer.layer import Feature
 from qr3d_slice.slicer.raft import build_raft, build_skirt, footprint, raft_height
-from synthetic_parts import holed_plate
+from support.synthetic_parts import holed_plate
 
 
 def test_raft_layers_and_heights(profile):

@@ -11,12 +11,15 @@ import numpy as np
 import pytest
 import shapely
 
-from test_contours import example, example_spec, grooved_slab, wave_five_patches
 
 from qr3d_slice.errors import QR3DError
-from qr3d_slice.slicer.contours import CONTOUR, WALL, project_to_contour
+from qr3d_slice.slicer.chords import project_to_contour
+from qr3d_slice.slicer.marching import CONTOUR, WALL
 from qr3d_slice.slicer.section import EPS_H, Slicer, section, sections
-from qr3d_slice.solid import SolidSpec, build_solid
+from qr3d_slice.model import SolidSpec
+from qr3d_slice.solid import build_solid
+from support.parts import EXAMPLES
+from support.solids import example, example_spec, grooved_slab, wave_five_patches
 
 TOL = 1e-3          # the profile's default chord_tol_mm
 
@@ -276,32 +279,37 @@ def test_grooved_composite_slices_without_warnings():
     assert sl.unrefined == 0
 
 
-def test_chord_tolerance_from_the_part_profile():
-    from pathlib import Path
-    from qr3d_slice.part import read_part
-    from qr3d_slice.slicer.section import slicer_for
-    part = read_part(Path(__file__).resolve().parents[2] / "examples" / "tablet.json")
-    sl = slicer_for(part)
-    assert sl.chord_tol == part.profile.process.chord_tol_mm
-    mp = sl.section(5.0)
-    assert mp.is_valid and len(mp.geoms) == 1
+def test_slice_solid_takes_the_chord_tolerance_from_the_profile(monkeypatch):
+    from qr3d_slice.partfile import read_part
+    from qr3d_slice.profile import replace_settings
+    from qr3d_slice.slicer import slicing
+    part = read_part(EXAMPLES / "tablet.json")
+    spec = part.solid_spec()
+    made = []
+
+    class Recording(Slicer):
+        def __init__(self, spec, chord_tol, **kw):
+            made.append(chord_tol)
+            super().__init__(spec, chord_tol, **kw)
+
+    monkeypatch.setattr(slicing, "Slicer", Recording)
+    coarse = replace_settings(part.profile, process={"chord_tol_mm": 0.05})
+    z0 = spec.base_z                                     # the first millimetre of the tablet
+    layers = {tol: slicing.slice_solid(spec, prof, (z0, z0 + 1.0))
+              for tol, prof in ((0.001, part.profile), (0.05, coarse))}
+    assert made == [part.profile.process.chord_tol_mm, 0.05]
+    verts = {tol: sum(len(g.exterior.coords) for lt in ls for g in lt.region.geoms)
+             for tol, ls in layers.items()}
+    assert verts[0.05] < verts[0.001] / 3          # coarser chords, fewer of them
 
 
 @pytest.fixture(scope="module")
 def embedded_wave():
-    """The wave with its QR code embedded by the embedding pipeline (skipped
-    if that module cannot embed it here)."""
-    from pathlib import Path
-    try:
-        from qr3d_slice.embed.pipeline import embed
-        from qr3d_slice.part import part_from_dict, read_part
-        root = Path(__file__).resolve().parents[2]
-        part = read_part(root / "examples" / "wave.json")
-        doc = embed(part, progress=lambda s: None).document
-        emb = part_from_dict(doc, file="wave-embedded", base_dir=root / "examples", geometry=False)
-    except Exception as exc:          # another module's work: not this test's subject
-        pytest.skip(f"embedding not available: {exc}")
-    return SolidSpec.from_part(emb)
+    """The wave with its QR code embedded by the embedding pipeline."""
+    from qr3d_slice.embed.pipeline import embed
+    from qr3d_slice.partfile import read_part
+    part = read_part(EXAMPLES / "wave.json")
+    return embed(part).part.solid_spec()
 
 
 def test_embedded_qr_code_sections(embedded_wave):

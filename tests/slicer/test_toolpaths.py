@@ -8,7 +8,7 @@ from shapely.geometry import box
 from qr3d_slice.errors import QR3DError
 from qr3d_slice.slicer.layer import Feature, Layer, as_multipolygon
 from qr3d_slice.slicer.toolpaths import build_toolpaths
-from synthetic_parts import (box_layers, cell_coverage, cylinder_layers, grooved_layers,
+from support.synthetic_parts import (box_layers, cell_coverage, cylinder_layers, grooved_layers,
                              pixels_in, qr_part_layers, random_modules, road_area, stack)
 
 

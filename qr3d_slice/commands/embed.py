@@ -7,45 +7,41 @@ import json
 import sys
 
 from ..atomic import atomic_write
-from ..cli import add_part_arguments, load_part, warn
-from ..jsonio import dumps_pretty
+from .common import add_part_arguments, add_until_readable, load_part, progress, warn
 
 
-def embed_cmd_args(p: argparse.ArgumentParser) -> None:
+def arguments(p: argparse.ArgumentParser) -> None:
     add_part_arguments(p)
     p.add_argument("-o", "--output", required=True, help="the embedded part file ('-' for stdout)")
     p.add_argument("--report", help="write the run's Table 1 and W per offset point as JSON")
     p.add_argument("--png", metavar="PREFIX",
                    help="write PREFIX-obscurance.png (Fig. 10) and PREFIX-shaded.png")
     p.add_argument("--stl", help="also export the embedded solid as STL")
-    from ..commands import add_until_readable
     add_until_readable(p)
 
 
-def embed_cmd(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
+    from ..embed.report import obscurance_png, report_dict, shaded_png, table1
+    from ..partfile import part_text
     from ..pipeline import embed_code
-    from .report import obscurance_png, report_dict, shaded_png, table1
 
     part = load_part(args)
-    progress = lambda s: print(f"qr3d: {s}", file=sys.stderr)
     emb = embed_code(part, progress, until_readable=args.until_readable)
     for w in emb.warnings:
         warn(w)
     rep = report_dict(emb, part.qr.ob_lim, part.qr.local_offsets, part.name)
     # Everything is computed before anything is written: a failed run leaves no file.
-    outputs = [(args.output, dumps_pretty(emb.document))]
+    outputs = [(args.output, part_text(emb.part))]
     if args.report:
         outputs.append((args.report, json.dumps(rep, indent=1) + "\n"))
     if args.png:
         outputs.append((f"{args.png}-obscurance.png", obscurance_png(emb, part.qr.ob_lim)))
         outputs.append((f"{args.png}-shaded.png", shaded_png(emb)))
     if args.stl:
-        from ..part import part_from_dict
-        from ..solid import solid_of_part
         from ..export import solid_bytes
-        embedded = part_from_dict(emb.document, file=args.output, base_dir=part.path.parent
-                                  if part.path else None, geometry=False)
-        outputs.append((args.stl, solid_bytes(solid_of_part(embedded), "stl")))
+        from ..solid import DEFAULT_TOL_MM, build_solid
+        outputs.append((args.stl, solid_bytes(build_solid(emb.part.solid_spec(), DEFAULT_TOL_MM),
+                                              "stl")))
     for path, data in outputs:
         atomic_write(path, data)
     print(table1(rep), file=sys.stdout if args.output != "-" else sys.stderr)

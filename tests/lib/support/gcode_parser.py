@@ -1,4 +1,4 @@
-"""A small Marlin G-code interpreter for tests: ``from gcode_parser import parse_gcode``.
+"""A small Marlin G-code interpreter for tests: ``from support.gcode_parser import parse_gcode``.
 
 It follows G0/G1 X Y Z E F, G90/G91, G92, M82/M83, the temperature codes
 M104/M109/M140/M190, the fan M106/M107, and Cura's ``;LAYER:n`` /

@@ -1,7 +1,7 @@
 """`qr3d check part.json [--png view.png] [--from-gcode part.gcode] [--tilt DEG]
 [--material COLOUR] [--sweep-tilt] [--require any|all]`.
 
-Renders the code as a camera above it sees it (check.render), decodes it with
+Renders the code as a camera above it sees it (check.camera), decodes it with
 OpenCV's detectors (check.decode), prints per detector what it read, the
 contrast figures and the paper's Table 1 figures, and exits 0 only when the
 expected data is read (by at least one detector; --require all: by every
@@ -15,13 +15,13 @@ import sys
 import time
 
 from ..atomic import atomic_write
-from ..cli import add_part_arguments, load_part, warn
 from ..errors import QR3DError
+from .common import add_part_arguments, load_part, read_text, warn
 
 EXIT_UNREADABLE = 3
 
 
-def check_cmd_args(p: argparse.ArgumentParser) -> None:
+def arguments(p: argparse.ArgumentParser) -> None:
     add_part_arguments(p)
     p.add_argument("--png", help="write the camera's picture (RGB PNG)")
     p.add_argument("--from-gcode", metavar="GCODE",
@@ -40,33 +40,9 @@ def check_cmd_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="camera noise seed (default 0)")
 
 
-def _fmt(v, spec: str) -> str:
-    return "-" if v is None else format(v, spec)
-
-
-def table1_text(rep: dict) -> str:
-    head = ("model", "# of modules", "Ob_lim", "# of offsets", "N_lim (%)", "N_offmax",
-            "N_lim (%) local", "time (s)")
-    row = (str(rep.get("model", "")), str(rep.get("modules", "")), _fmt(rep.get("ob_lim"), "g"),
-           _fmt(rep.get("global_offsets"), "d"), _fmt(rep.get("n_lim_percent"), ".1f"),
-           _fmt(rep.get("n_offmax"), "d"), _fmt(rep.get("n_lim_local_percent"), ".1f"),
-           _fmt(rep.get("time_s"), ".2f"))
-    widths = [max(len(a), len(b)) for a, b in zip(head, row)]
-    line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()
-    return "\n".join([line(head), line(row)])
-
-
 def read_gcode_roads(path: str):
-    try:
-        from ..roads import read_roads
-    except ImportError:
-        raise QR3DError(path, None, "rendering from G-code needs qr3d_slice.roads "
-                        "(read_roads, top_height), which this installation lacks") from None
-    try:
-        with open(path, encoding="utf-8", errors="replace") as fh:
-            text = fh.read()
-    except OSError as e:
-        raise QR3DError(path, None, f"cannot read the G-code: {e.strerror or e}") from None
+    from ..roads import read_roads
+    text = read_text(path, "G-code")
     try:
         return read_roads(text)
     except QR3DError as e:
@@ -75,9 +51,13 @@ def read_gcode_roads(path: str):
         raise QR3DError(path, None, f"cannot read the G-code's roads: {e}") from None
 
 
-def check_cmd(args: argparse.Namespace) -> int:
-    from .decode import check_scene, sweep_tilt, wechat_uses_models, detectors
-    from .render import material_rgb, png_bytes, scene_for_part, scene_from_gcode
+def run(args: argparse.Namespace) -> int:
+    from ..check.camera import material_rgb, png_bytes
+    from ..check.decode import check_scene, detectors, sweep_tilt, wechat_uses_models
+    from ..check.embedded import scene_from_embedding, scene_of_embedded
+    from ..check.scene import scene_from_gcode
+    from ..embed.report import report_dict, table1
+    from ..pipeline import embed_code
 
     material_rgb(args.material)              # bad colours fail before any work
     part = load_part(args)
@@ -86,7 +66,12 @@ def check_cmd(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     say = lambda s: print(f"qr3d: check: {s}", file=sys.stderr)
     try:
-        scene, emb = scene_for_part(part, progress=lambda s: say(f"embed: {s}"))
+        if part.qr.embedded is None:         # embedded in memory first
+            emb = embed_code(part, say)
+            rep = report_dict(emb, part.qr.ob_lim, part.qr.local_offsets, part.name, points=False)
+            scene = scene_from_embedding(emb, part.qr.data, name=part.name, report=rep)
+        else:
+            emb, scene = None, scene_of_embedded(part)
     except QR3DError as e:
         raise e.located(args.part) from None
     t_scene = time.perf_counter() - t0
@@ -132,7 +117,7 @@ def check_cmd(args: argparse.Namespace) -> int:
         out.append("  " + d.line())
     if scene.report is not None:
         out.append("Table 1:")
-        out.extend("  " + ln for ln in table1_text(scene.report).splitlines())
+        out.extend("  " + ln for ln in table1(scene.report).splitlines())
     sweep = None
     if args.sweep_tilt:
         t2 = time.perf_counter()

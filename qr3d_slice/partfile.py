@@ -1,10 +1,12 @@
-"""The part file (``qr3d-part/1``): read it into typed objects, write it back.
+"""The part file (``qr3d-part/1``): read it into the typed model, write it back.
 
-/work/shared/part-format.md is the contract.  Every rule there is checked
-here, and every error names the offending field by its JSON path
-(``surfaces.top.knots_u[7]``; ``$`` for the document).  Geometric rules that
-need the B-spline core (height field, closed shell, qr.at.point distance)
-live in part_checks.py; read_part runs them unless told not to.
+This is the JSON edge: the model (`model.py`) knows no JSON, and no stage
+after the reader parses a document again.  The shared part-format.md is
+the contract.  Every rule there is checked here, and every error names the
+offending field by its JSON path (``surfaces.top.knots_u[7]``; ``$`` for
+the document).  Geometric rules that need the B-spline core (height field,
+closed shell, qr.at.point distance) live in part_checks.py; read_part runs
+them unless told not to.
 
 Decisions where the format page is silent are listed in
 docs/part-format-notes.md.
@@ -12,19 +14,21 @@ docs/part-format-notes.md.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Union
+from typing import Any, Iterable
 
 import numpy as np
 
+from . import qrcode
 from .bspline import BSplineSurface
 from .errors import QR3DError, json_path
-from .jsonio import load_json_file, type_name, dumps_pretty
-from .profile import Profile, load_profile
-from . import qrcode
+from .jsonio import dumps_pretty, load_json_file, type_name
+from .model import (Closed, CompositeSurface, EmbeddedCode, Part, QRAt, QRSpec, Slab, Surface)
+from .part_checks import check_part
+from .profile import load_profile, overrides_with_sets
 
 FORMAT = "qr3d-part/1"
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
@@ -37,120 +41,6 @@ MAX_DEGREE = 5
 
 QR_DEFAULTS = {"ecc": "M", "version": None, "module_mm": None, "alpha": 3.0,
                "rotate_deg": 0.0, "ob_lim": 0.15, "max_offsets": 8, "local_offsets": 0}
-
-
-# ---------------------------------------------------------------- types
-
-@dataclass(frozen=True, eq=False)
-class CompositeSurface:
-    """B-spline patches that tile one surface, meeting edge to edge along
-    knot lines (the paper's 5-patch split).  Each patch keeps its own
-    parameters; together they span ``domain``."""
-
-    patches: tuple[BSplineSurface, ...]
-
-    @property
-    def domain(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        """The box around all patch domains."""
-        lo_u = min(float(p.knots_u[0]) for p in self.patches)
-        hi_u = max(float(p.knots_u[-1]) for p in self.patches)
-        lo_v = min(float(p.knots_v[0]) for p in self.patches)
-        hi_v = max(float(p.knots_v[-1]) for p in self.patches)
-        return (lo_u, hi_u), (lo_v, hi_v)
-
-    @property
-    def rational(self) -> bool:
-        return any(p.weights is not None for p in self.patches)
-
-    def patch_index(self, u: float, v: float) -> int | None:
-        """The first patch whose parameter box holds (u, v), ends included."""
-        for k, p in enumerate(self.patches):
-            if p.knots_u[0] <= u <= p.knots_u[-1] and p.knots_v[0] <= v <= p.knots_v[-1]:
-                return k
-        return None
-
-
-Surface = Union[BSplineSurface, CompositeSurface]
-
-
-def surface_patches(s: Surface) -> tuple[BSplineSurface, ...]:
-    """The B-spline patches of a surface (one for a plain B-spline)."""
-    return s.patches if isinstance(s, CompositeSurface) else (s,)
-
-
-@dataclass(frozen=True)
-class Slab:
-    surface: str
-    base_z: float
-    kind: str = "slab"
-
-
-@dataclass(frozen=True)
-class Closed:
-    kind: str = "closed"
-
-
-@dataclass(frozen=True)
-class QRAt:
-    """Exactly one of uv / point is set."""
-    uv: tuple[float, float] | None = None
-    point: tuple[float, float, float] | None = None
-
-
-@dataclass(frozen=True)
-class QRSpec:
-    data: str
-    surface: str
-    at: QRAt
-    ecc: str = "M"
-    version: int | None = None          # as written: None = smallest that fits
-    module_mm: float | None = None      # as written: None = alpha * printer.resolution_mm
-    alpha: float = 3.0
-    rotate_deg: float = 0.0
-    ob_lim: float = 0.15
-    max_offsets: int = 8
-    local_offsets: int = 0
-    embedded: dict | None = None        # written by `qr3d embed`; free-form
-    symbol_version: int = 0             # the version actually used (resolved)
-    # the code's centre in parameters: qr.at.uv, or qr.at.point projected onto
-    # the surface (by part_checks); center_patch indexes a composite's patches
-    center_uv: tuple[float, float] | None = None
-    center_patch: int = 0
-
-    @property
-    def modules(self) -> int:
-        """Modules per side, n (no quiet zone)."""
-        return qrcode.modules(self.symbol_version)
-
-    def module_size(self, profile: Profile) -> tuple[float, str]:
-        """(l_m in mm, how it was chosen)."""
-        if self.module_mm is not None:
-            return self.module_mm, "qr.module_mm"
-        pr = profile.printer.resolution_mm
-        return self.alpha * pr, f"alpha x P_r = {self.alpha:g} x {pr:g} mm (printer.resolution_mm)"
-
-    def matrix(self) -> np.ndarray:
-        return qrcode.qr_matrix(self.data, self.ecc, self.symbol_version)
-
-
-@dataclass(frozen=True, eq=False)
-class Part:
-    name: str
-    units: str
-    surfaces: dict[str, Surface]
-    solid: Slab | Closed
-    qr: QRSpec | None
-    profile: Profile
-    overrides: dict
-    path: Path | None
-    raw: dict
-    profile_ref: str = ""                 # the `profile` string as written
-    warnings: tuple[str, ...] = field(default=())
-
-    @property
-    def module_mm(self) -> float | None:
-        """l_m, or None without a code."""
-        return None if self.qr is None else self.qr.module_size(self.profile)[0]
 
 
 # ---------------------------------------------------------------- checking helpers
@@ -460,8 +350,10 @@ def _read_qr(r: _Reader, v: Any, surfaces: dict[str, Surface], solid: Slab | Clo
     max_off = r.integer(v.get("max_offsets", 8), path + ("max_offsets",), 1, 1000)
     local_off = r.integer(v.get("local_offsets", 0), path + ("local_offsets",), 0, 1000)
     embedded = v.get("embedded")
-    if embedded is not None and not isinstance(embedded, dict):
-        raise r.fail(path + ("embedded",), f"must be an object, not {type_name(embedded)}")
+    if embedded is not None:
+        if not isinstance(embedded, dict):
+            raise r.fail(path + ("embedded",), f"must be an object, not {type_name(embedded)}")
+        embedded = embedded_from_dict(embedded)
 
     try:
         symbol_version = qrcode.qr_version(data, ecc, version)
@@ -527,12 +419,9 @@ def part_from_dict(doc: dict, *, file: str = "<part>", base_dir: Path | None = N
     profile = load_profile(prof_ref, base_dir=base_dir, overrides=overrides, sets=sets, source=file)
 
     part = Part(name=name, units="mm", surfaces=surfaces, solid=solid, qr=qr, profile=profile,
-                overrides=overrides, path=path, raw=doc, profile_ref=prof_ref,
+                overrides=overrides, path=path, profile_ref=prof_ref, sets=tuple(sets or ()),
                 warnings=tuple(warnings))
-    if geometry:
-        from .part_checks import check_part
-        part = check_part(part)
-    return part
+    return check_part(part) if geometry else part
 
 
 def read_part(path: str | Path, *, sets: list[str] | None = None, geometry: bool = True) -> Part:
@@ -583,14 +472,47 @@ def part_to_dict(part: Part) -> dict:
                      "rotate_deg": q.rotate_deg, "ob_lim": q.ob_lim,
                      "max_offsets": q.max_offsets, "local_offsets": q.local_offsets}
         if q.embedded is not None:
-            doc["qr"]["embedded"] = q.embedded
+            doc["qr"]["embedded"] = embedded_to_dict(q.embedded)
     doc["profile"] = part.profile_ref or part.profile.name
-    doc["overrides"] = part.overrides
+    # the settings the part was made with: a file qr3d writes slices as it was embedded
+    doc["overrides"] = overrides_with_sets(part.overrides, part.sets)
     return doc
 
 
-def write_part(part_or_doc: Part | dict, path: str | Path) -> None:
-    """Write a part file atomically ('-' is stdout), laid out like the examples."""
+# ---------------------------------------------------------------- qr.embedded
+
+_EMBEDDED_FIELDS = tuple(f.name for f in dataclasses.fields(EmbeddedCode) if f.name != "extra")
+
+
+def embedded_from_dict(d: dict) -> EmbeddedCode:
+    """The record as written; unknown keys go to `extra` (the record is free-form)."""
+    known = {k: d[k] for k in _EMBEDDED_FIELDS if k in d}
+    return EmbeddedCode(**known, extra={k: v for k, v in d.items() if k not in known})
+
+
+def embedded_to_dict(e: EmbeddedCode) -> dict:
+    out = {k: _plain(getattr(e, k)) for k in _EMBEDDED_FIELDS if getattr(e, k) is not None}
+    out.update(e.extra)
+    return out
+
+
+def _plain(v: Any) -> Any:
+    """numpy values as JSON values."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+def part_text(part: Part) -> str:
+    """The part file's text, laid out like the examples."""
+    return dumps_pretty(part_to_dict(part))
+
+
+def write_part(part: Part, path: str | Path) -> None:
+    """Write a part file atomically ('-' is stdout)."""
     from .atomic import atomic_write
-    doc = part_to_dict(part_or_doc) if isinstance(part_or_doc, Part) else part_or_doc
-    atomic_write(path, dumps_pretty(doc))
+    atomic_write(path, part_text(part))

@@ -1,0 +1,54 @@
+"""What every command shares: the part arguments, reading the part, and
+the one way warnings and progress go out (stderr)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import QR3DError
+
+
+def warn(message: str) -> None:
+    """The one way a warning goes out (cli.main sends Python warnings here too)."""
+    print(f"qr3d: warning: {message}", file=sys.stderr)
+
+
+def progress(message: str) -> None:
+    print(f"qr3d: {message}", file=sys.stderr, flush=True)
+
+
+def add_set_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a profile setting (value in TOML syntax), e.g."
+                        " --set process.layer_height_mm=0.19; repeatable")
+
+
+def add_part_arguments(p: argparse.ArgumentParser) -> None:
+    """The part file positional and --set, as every part command takes them."""
+    p.add_argument("part", help="the part file (qr3d-part/1 JSON; '-' reads stdin)")
+    add_set_argument(p)
+
+
+def add_until_readable(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--until-readable", action="store_true",
+                   help="keep offsetting (global, then local, within qr.max_offsets) until "
+                        "the rendered code decodes, instead of trusting ob_lim alone")
+
+
+def load_part(args: argparse.Namespace, *, geometry: bool = True):
+    """Read args.part with args.sets, printing the reader's warnings."""
+    from ..partfile import read_part
+    part = read_part(args.part, sets=args.sets, geometry=geometry)
+    for w in part.warnings:
+        warn(w)
+    return part
+
+
+def read_text(path: str, what: str = "file") -> str:
+    """A text file's contents; QR3DError naming it when it cannot be read."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.read()
+    except OSError as err:
+        raise QR3DError(path, None, f"cannot read the {what}: {err.strerror or err}") from None

@@ -1,0 +1,29 @@
+"""`qr3d export part.json -o part.stl|part.3mf [--tol MM]`: the (embedded) solid for other slicers."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import add_part_arguments, load_part, progress
+
+
+def arguments(p: argparse.ArgumentParser) -> None:
+    add_part_arguments(p)
+    p.add_argument("-o", "--output", required=True, help="part.stl or part.3mf")
+    p.add_argument("--tol", type=float, default=None, help="chord tolerance in mm")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import QR3DError
+    from ..export import export_format, export_solid
+    from ..pipeline import checked_solid, embedded
+    from ..solid import DEFAULT_TOL_MM
+
+    fmt = export_format(args.output)
+    if args.tol is not None and not args.tol > 0:
+        raise QR3DError("--tol", None, f"the chord tolerance must be > 0 mm, not {args.tol:g}")
+    part = embedded(load_part(args), progress)
+    solid = checked_solid(part.solid_spec(), args.tol or DEFAULT_TOL_MM)
+    export_solid(solid, args.output, fmt)
+    progress(f"wrote {args.output}: {len(solid.mesh.faces)} triangles")
+    return 0

@@ -1,0 +1,26 @@
+"""Golden G-code: `qr3d slice` of the three examples gives the G-code it gave
+before the house was rebuilt (tests/golden/*.json, summed up by
+support.gcode_summary from the output of 75aa766, the tablet at its new
+Ob_lim 0.18).  A change that means to change the G-code regenerates them
+and says why in its commit."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from qr3d_slice.cli import main
+from support.gcode_summary import differences, summary
+
+HERE = Path(__file__).resolve().parent
+EXAMPLES = HERE.parent / "examples"
+
+
+@pytest.mark.parametrize("name", ["wave", "puck", "tablet"])
+def test_example_gcode_is_the_golden_one(name, tmp_path, capsys):
+    out = tmp_path / f"{name}.gcode"
+    assert main(["slice", str(EXAMPLES / f"{name}.json"), "-o", str(out)]) == 0
+    capsys.readouterr()
+    want = json.loads((HERE / "golden" / f"{name}.json").read_text())
+    got = summary(out.read_text())
+    assert not differences(got, want), "\n".join(differences(got, want)[:20])
