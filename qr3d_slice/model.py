@@ -191,10 +191,11 @@ class EmbeddedCode:
     modules: int | None = None
     module_mm: float | None = None
     code_patch: int | None = None          # the grooved patch of the composite surface
-    frame_origin: Any = None               # the 3D QR frame: origin, x, y, k (world, mm)
-    frame_x: Any = None
-    frame_y: Any = None
-    frame_k: Any = None
+    # the 3D QR frame (origin, x, y, k; world, mm) as written: 3 numbers each
+    frame_origin: Sequence[float] | None = None
+    frame_x: Sequence[float] | None = None
+    frame_y: Sequence[float] | None = None
+    frame_k: Sequence[float] | None = None
     global_offsets: int | None = None
     local_offsets: int | None = None
     n_lim_percent: float | None = None
@@ -266,10 +267,6 @@ class Part:
     def file(self) -> str | None:
         """The part file's name for messages."""
         return str(self.path) if self.path else None
-
-    @property
-    def base_dir(self) -> Path | None:
-        return self.path.resolve().parent if self.path else None
 
     def solid_spec(self) -> SolidSpec:
         """The solid its surfaces make."""

@@ -363,3 +363,17 @@ def test_stage_warnings_go_out_as_qr3d_warnings(capsys, monkeypatch):
     assert main(["validate", str(EXAMPLES / "wave.json")]) == 0
     err = capsys.readouterr().err
     assert err == "qr3d: warning: a loop was repaired\n"
+
+
+@pytest.mark.parametrize("tol", ["0", "-1", "nan"])
+def test_export_bad_tolerance_is_bad_input(capsys, tmp_path, tol):
+    out = tmp_path / "wave.stl"
+    assert main(["export", str(EXAMPLES / "wave.json"), "-o", str(out), "--tol", tol]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("qr3d: error: --tol: the chord tolerance must be > 0 mm")
+    assert not out.exists()
+
+
+def test_export_bad_format_fails_before_any_work(capsys, tmp_path):
+    assert main(["export", str(EXAMPLES / "wave.json"), "-o", str(tmp_path / "wave.obj")]) == 2
+    assert "unknown export format 'obj'" in capsys.readouterr().err

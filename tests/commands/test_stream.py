@@ -8,20 +8,9 @@ import pytest
 
 import printer.host as host
 from printer.progress import Progress
-from printer.sample import synthetic_job
 from qr3d_slice.cli import main
 from qr3d_slice.commands.streaming import add_stream_arguments
 from support.sim import executed_texts, firmware, fresh_name, job_texts, sim_url
-
-
-@pytest.fixture(scope="module")
-def job3000():
-    return synthetic_job(moves=3000, layers=15, seed=7)
-
-
-@pytest.fixture(scope="module")
-def job1500():
-    return synthetic_job(moves=1500, layers=10, seed=11)
 
 
 @pytest.fixture

@@ -1,4 +1,6 @@
-"""Helpers for the printer tests: streaming to sim://, firmware log checks."""
+"""Helpers for the printer tests: streaming to sim://, firmware log checks,
+synthetic jobs."""
+import functools
 import itertools
 import types
 
@@ -8,6 +10,7 @@ import printer.registration  # noqa: F401  (registers sim://)
 from printer.gcode import parse_job
 from printer.link import Link
 from printer.protocol_sim import REGISTRY
+from printer.sample import synthetic_job
 
 _names = itertools.count()
 
@@ -54,3 +57,14 @@ def args(port, **kw):
     base.update(kw)
     return types.SimpleNamespace(**base)
 
+
+
+@functools.cache
+def job3000():
+    """A synthetic job of 3000 moves in 15 layers (printer.sample)."""
+    return synthetic_job(moves=3000, layers=15, seed=7)
+
+
+@functools.cache
+def job1500():
+    return synthetic_job(moves=1500, layers=10, seed=11)
