@@ -46,9 +46,16 @@ def command_module(name: str):
     return importlib.import_module(f"{__package__}.commands.{COMMANDS[name][1]}")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in the form of every other error (exit status 2)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"qr3d: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser; with `only`, just that command's module is imported."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="qr3d", description="Slice and print parts carrying a 3D QR code grooved into"
                                  " their B-spline surfaces.")
     parser.add_argument("--version", action="version", version=f"qr3d {__version__}")

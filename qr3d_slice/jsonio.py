@@ -40,13 +40,13 @@ def read_bytes_limited(path: str | os.PathLike, limit: int = MAX_BYTES) -> bytes
     if name == "-":
         data = sys.stdin.buffer.read(limit + 1)
         if len(data) > limit:
-            raise QR3DError("-", None, f"input larger than {_mib(limit)}; refused")
+            raise QR3DError("-", "$", f"input larger than {_mib(limit)}; refused")
         return data
     try:
         with open(path, "rb") as f:
             st = os.fstat(f.fileno())
             if st.st_size > limit:
-                raise QR3DError(name, None, f"file is {st.st_size} bytes, larger than"
+                raise QR3DError(name, "$", f"file is {st.st_size} bytes, larger than"
                                 f" {_mib(limit)}; refused")
             data = f.read(limit + 1)   # a file can grow between fstat and read
     except IsADirectoryError:
@@ -54,7 +54,7 @@ def read_bytes_limited(path: str | os.PathLike, limit: int = MAX_BYTES) -> bytes
     except OSError as e:
         raise QR3DError(name, None, f"cannot read: {e.strerror or e}") from None
     if len(data) > limit:
-        raise QR3DError(name, None, f"file larger than {_mib(limit)}; refused")
+        raise QR3DError(name, "$", f"file larger than {_mib(limit)}; refused")
     return data
 
 

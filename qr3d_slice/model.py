@@ -257,6 +257,7 @@ class Part:
     profile_ref: str = ""                 # the `profile` string as written
     sets: tuple[str, ...] = ()            # the --set strings applied to the profile
     warnings: tuple[str, ...] = field(default=())
+    source: str | None = None             # the file's name in messages ('-': stdin)
 
     @property
     def module_mm(self) -> float | None:
@@ -265,8 +266,8 @@ class Part:
 
     @property
     def file(self) -> str | None:
-        """The part file's name for messages."""
-        return str(self.path) if self.path else None
+        """The part file's name for messages ('-' for stdin)."""
+        return self.source or (str(self.path) if self.path else None)
 
     def solid_spec(self) -> SolidSpec:
         """The solid its surfaces make."""

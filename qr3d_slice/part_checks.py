@@ -298,7 +298,7 @@ def check_slab(part: Part) -> None:
     from shapely.geometry import Polygon
     from shapely.validation import explain_validity
 
-    file = str(part.path) if part.path else None
+    file = part.file
     solid: Slab = part.solid
     surf = part.surfaces[solid.surface]
     polys = []
@@ -438,7 +438,7 @@ def resolve_qr_at(part: Part) -> Part:
     qr = part.qr
     if qr is None or qr.at.point is None:
         return part
-    file = str(part.path) if part.path else None
+    file = part.file
     surf = part.surfaces[qr.surface]
     best = None
     for k, s in enumerate(surface_patches(surf)):

@@ -420,7 +420,7 @@ def part_from_dict(doc: dict, *, file: str = "<part>", base_dir: Path | None = N
 
     part = Part(name=name, units="mm", surfaces=surfaces, solid=solid, qr=qr, profile=profile,
                 overrides=overrides, path=path, profile_ref=prof_ref, sets=tuple(sets or ()),
-                warnings=tuple(warnings))
+                warnings=tuple(warnings), source=None if file == "<part>" else file)
     return check_part(part) if geometry else part
 
 

@@ -235,7 +235,7 @@ def test_oversize_file_refused_without_reading(capsys, tmp_path):
     with open(f, "wb") as fh:           # sparse: 60 MB long, nothing written
         fh.truncate(60 * 1000 * 1000)
     t = time.perf_counter()
-    assert_refused(capsys, ["validate", f], None, "larger than 32 MiB")
+    assert_refused(capsys, ["validate", f], "$", "larger than 32 MiB")
     assert time.perf_counter() - t < 1.0
 
 
@@ -244,7 +244,7 @@ def test_oversize_stdin_refused(tmp_path):
     r = subprocess.run([sys.executable, "-m", "qr3d_slice", "validate", "-"], input=data,
                        cwd=tmp_path, capture_output=True, timeout=60)
     assert r.returncode == 2
-    assert b"larger than 32 MiB" in r.stderr and b"Traceback" not in r.stderr
+    assert r.stderr.startswith(b"qr3d: error: -: $: input larger than 32 MiB") and b"Traceback" not in r.stderr
 
 
 def test_stdin_part(tmp_path):
@@ -370,10 +370,20 @@ def test_export_bad_tolerance_is_bad_input(capsys, tmp_path, tol):
     out = tmp_path / "wave.stl"
     assert main(["export", str(EXAMPLES / "wave.json"), "-o", str(out), "--tol", tol]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("qr3d: error: --tol: the chord tolerance must be > 0 mm")
+    assert err.startswith("qr3d: error: argument --tol: must be a chord tolerance in mm > 0")
     assert not out.exists()
 
 
 def test_export_bad_format_fails_before_any_work(capsys, tmp_path):
     assert main(["export", str(EXAMPLES / "wave.json"), "-o", str(tmp_path / "wave.obj")]) == 2
     assert "unknown export format 'obj'" in capsys.readouterr().err
+
+
+def test_stdin_part_errors_name_stdin(tmp_path):
+    """A geometric error of a part read from stdin is named '-: PATH'."""
+    doc = json.loads((EXAMPLES / "wave.json").read_text())
+    doc["solid"]["base_z"] = 100.0
+    r = subprocess.run([sys.executable, "-m", "qr3d_slice", "validate", "-"], cwd=tmp_path,
+                       input=json.dumps(doc).encode(), capture_output=True, timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.startswith(b"qr3d: error: -: surfaces.top: must lie strictly above"), r.stderr

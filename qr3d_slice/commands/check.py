@@ -14,9 +14,9 @@ import argparse
 import sys
 import time
 
-from ..atomic import atomic_write
+from ..atomic import atomic_write, check_outputs
 from ..errors import QR3DError
-from .common import add_part_arguments, load_part, read_text, warn
+from .common import add_part_arguments, finite_float, load_part, read_text, warn
 
 EXIT_UNREADABLE = 3
 
@@ -27,7 +27,8 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--from-gcode", metavar="GCODE",
                    help="render the printed geometry of this G-code (from `qr3d slice` of the "
                         "part) instead of the ideal surface")
-    p.add_argument("--tilt", type=float, default=0.0, metavar="DEG",
+    p.add_argument("--tilt", type=finite_float("an angle in degrees", 90.0), default=0.0,
+                   metavar="DEG",
                    help="view direction tilted from k by DEG about the code's x axis (default 0)")
     p.add_argument("--material", metavar="COLOUR",
                    help="material colour: white (default), natural, grey, yellow, orange, red, "
@@ -60,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from ..pipeline import embed_code
 
     material_rgb(args.material)              # bad colours fail before any work
+    check_outputs([args.png])
     part = load_part(args)
     if part.qr is None:
         raise QR3DError(args.part, "qr", "the part has no QR code to check")

@@ -4,6 +4,7 @@ the one way warnings and progress go out (stderr)."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from ..errors import QR3DError
@@ -43,6 +44,50 @@ def load_part(args: argparse.Namespace, *, geometry: bool = True):
     for w in part.warnings:
         warn(w)
     return part
+
+
+# ---------------------------------------------------------------- numbers
+# Each numeric option is checked where it is parsed: argparse reports a bad
+# value as `qr3d: error: argument --timeout: ...` with exit status 2.
+
+def _number(text: str, kind, what: str):
+    try:
+        x = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be {what}, not {text!r}") from None
+    if isinstance(x, float) and not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"must be {what}, not {text!r}")
+    return x
+
+
+def positive_float(what: str):
+    """An argparse type: a finite number > 0 (what: "a time in seconds", ...)."""
+    def parse(text: str) -> float:
+        x = _number(text, float, f"{what} > 0")
+        if not x > 0:
+            raise argparse.ArgumentTypeError(f"must be {what} > 0, not {text!r}")
+        return x
+    return parse
+
+
+def positive_int(what: str):
+    def parse(text: str) -> int:
+        x = _number(text, int, f"{what} (an integer >= 1)")
+        if x < 1:
+            raise argparse.ArgumentTypeError(f"must be {what} (an integer >= 1), not {text!r}")
+        return x
+    return parse
+
+
+def finite_float(what: str, limit: float):
+    """A finite number with |x| < limit."""
+    def parse(text: str) -> float:
+        x = _number(text, float, what)
+        if not abs(x) < limit:
+            raise argparse.ArgumentTypeError(f"must be {what} within (-{limit:g}, {limit:g}),"
+                                             f" not {text!r}")
+        return x
+    return parse
 
 
 def read_text(path: str, what: str = "file") -> str:

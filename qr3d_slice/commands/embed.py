@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from ..atomic import atomic_write
+from ..atomic import check_outputs, write_outputs
 from .common import add_part_arguments, add_until_readable, load_part, progress, warn
 
 
@@ -25,6 +25,8 @@ def run(args: argparse.Namespace) -> int:
     from ..partfile import part_text
     from ..pipeline import embed_code
 
+    pngs = [f"{args.png}-obscurance.png", f"{args.png}-shaded.png"] if args.png else []
+    check_outputs([args.output, args.report, args.stl, *pngs])     # before any work
     part = load_part(args)
     emb = embed_code(part, progress, until_readable=args.until_readable)
     for w in emb.warnings:
@@ -42,7 +44,6 @@ def run(args: argparse.Namespace) -> int:
         from ..solid import DEFAULT_TOL_MM, build_solid
         outputs.append((args.stl, solid_bytes(build_solid(emb.part.solid_spec(), DEFAULT_TOL_MM),
                                               "stl")))
-    for path, data in outputs:
-        atomic_write(path, data)
+    write_outputs(outputs)                    # all or none
     print(table1(rep), file=sys.stdout if args.output != "-" else sys.stderr)
     return 0

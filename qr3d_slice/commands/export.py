@@ -4,24 +4,24 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_part_arguments, load_part, progress
+from .common import add_part_arguments, load_part, positive_float, progress
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
     add_part_arguments(p)
     p.add_argument("-o", "--output", required=True, help="part.stl or part.3mf")
-    p.add_argument("--tol", type=float, default=None, help="chord tolerance in mm")
+    p.add_argument("--tol", type=positive_float("a chord tolerance in mm"), default=None,
+                   help="chord tolerance in mm (default 0.01)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import QR3DError
+    from ..atomic import check_outputs
     from ..export import export_format, export_solid
     from ..pipeline import checked_solid, embedded
     from ..solid import DEFAULT_TOL_MM
 
-    fmt = export_format(args.output)
-    if args.tol is not None and not args.tol > 0:
-        raise QR3DError("--tol", None, f"the chord tolerance must be > 0 mm, not {args.tol:g}")
+    fmt = export_format(args.output)          # a bad name fails before any work
+    check_outputs([args.output])
     part = embedded(load_part(args), progress)
     solid = checked_solid(part.solid_spec(), args.tol or DEFAULT_TOL_MM)
     export_solid(solid, args.output, fmt)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..atomic import atomic_write
+from ..atomic import atomic_write, check_outputs
 from .common import add_part_arguments, add_until_readable, load_part, progress
 
 
@@ -16,6 +16,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..pipeline import slice_part
+    check_outputs([args.output])
     res = slice_part(load_part(args), progress, until_readable=args.until_readable)
     atomic_write(args.output, res.gcode)
     pl = res.placement

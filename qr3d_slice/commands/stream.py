@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..atomic import check_outputs
 from .common import read_text
 from .streaming import add_stream_arguments, send
 
@@ -16,6 +17,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..profile import load_profile
+    check_outputs([args.log])
     baud = load_profile(args.profile).printer.baud
     return send(read_text(args.gcode, "G-code").splitlines(), args, default_baud=baud,
                 source=args.gcode)

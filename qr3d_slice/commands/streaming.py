@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import progress, warn
+from .common import positive_float, positive_int, progress, warn
 
 
 def add_stream_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,16 +14,17 @@ def add_stream_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--port", required=True,
                    help="serial device (/dev/ttyACM0, COM3) or pyserial URL; "
                         "sim://?speed=100 is a simulated Marlin printer")
-    g.add_argument("--baud", type=int, default=None,
+    g.add_argument("--baud", type=positive_int("a baud rate"), default=None,
                    help="baud rate (default: the printer profile's, 250000 for the Zortrax M200)")
     g.add_argument("--fast", action="store_true",
                    help="keep two lines in flight (faster on slow links; see docs/printer.md "
                         "for what it cannot guarantee under line noise)")
-    g.add_argument("--resume-from-line", type=int, default=1, metavar="N",
+    g.add_argument("--resume-from-line", type=positive_int("a command line number"), default=1,
+                   metavar="N",
                    help="start with G-code command line N (lines counted from 1 after removing "
                         "comments and blank lines, as in the error messages)")
     g.add_argument("--log", metavar="FILE", help="append a timestamped transcript of the link to FILE")
-    g.add_argument("--timeout", type=float, default=10.0, metavar="S",
+    g.add_argument("--timeout", type=positive_float("a time in seconds"), default=10.0, metavar="S",
                    help="seconds of silence before the host re-synchronises (default 10)")
 
 

@@ -1,0 +1,56 @@
+"""Bad option values and output paths fail at once, before any work, with
+exit status 2, and leave no file behind."""
+
+import pytest
+
+from qr3d_slice.cli import main
+from support.parts import EXAMPLES
+
+WAVE = str(EXAMPLES / "wave.json")
+
+
+@pytest.mark.parametrize("argv,phrase", [
+    (["stream", "x.gcode", "--port", "sim://", "--timeout", "inf"], "--timeout: must be a time"),
+    (["stream", "x.gcode", "--port", "sim://", "--timeout", "0"], "--timeout: must be a time"),
+    (["stream", "x.gcode", "--port", "sim://", "--timeout", "nan"], "--timeout: must be a time"),
+    (["stream", "x.gcode", "--port", "sim://", "--baud", "0"], "--baud: must be a baud rate"),
+    (["stream", "x.gcode", "--port", "sim://", "--baud", "fast"], "--baud: must be a baud rate"),
+    (["stream", "x.gcode", "--port", "sim://", "--resume-from-line", "0"], "--resume-from-line"),
+    (["print", WAVE, "--port", "sim://", "--resume-from-line", "-3"], "--resume-from-line"),
+    (["export", WAVE, "-o", "w.stl", "--tol", "-1"], "--tol: must be a chord tolerance"),
+    (["export", WAVE, "-o", "w.stl", "--tol", "0"], "--tol: must be a chord tolerance"),
+    (["check", WAVE, "--tilt", "inf"], "--tilt: must be an angle"),
+    (["check", WAVE, "--tilt", "90"], "--tilt: must be an angle"),
+    (["check", WAVE, "--seed", "x"], "--seed"),
+])
+def test_bad_numbers_are_refused_where_parsed(argv, phrase, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("qr3d: error: argument ") and phrase in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv,phrase", [
+    (["embed", WAVE, "-o", "e.json", "--stl", "missing/x.stl"], "no folder missing"),
+    (["embed", WAVE, "-o", "e.json", "--png", "missing/view"], "no folder missing"),
+    (["embed", WAVE, "-o", "e.json", "--report", "e.json"], "two outputs"),
+    (["export", WAVE, "-o", "x.obj"], "unknown export format"),
+    (["slice", WAVE, "-o", "newdir/"], "ends in a slash"),
+    (["slice", WAVE, "-o", "."], "is a folder"),
+    (["check", WAVE, "--png", "missing/v.png"], "no folder missing"),
+    (["print", WAVE, "--port", "sim://", "--gcode", "missing/p.gcode"], "no folder missing"),
+    (["print", WAVE, "--port", "sim://", "--log", "missing/l.log"], "no folder missing"),
+])
+def test_bad_outputs_fail_before_any_work(argv, phrase, capsys, tmp_path, monkeypatch):
+    import qr3d_slice.partfile
+
+    def no_work(*a, **k):
+        raise AssertionError("the part was read before the outputs were checked")
+
+    monkeypatch.setattr(qr3d_slice.partfile, "read_part", no_work)
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("qr3d: error: ") and phrase in err
+    assert list(tmp_path.iterdir()) == []        # nothing written, not even e.json
