@@ -19,6 +19,11 @@ unknown keys and types, the result checked for ranges:
 A range error names the key whose final value is wrong and the place that
 value came from (the profile file, ``overrides.process.x`` in the part file,
 or ``--set``).
+
+The printer's hardware limits (``HARDWARE_LIMITS``: heater maxima, build
+volume, feedrate and acceleration maxima) are the profile file's word on the
+machine: layers 2 and 3 may lower them, never raise them above the file's
+values.  A user with another printer uses another profile file.
 """
 
 from __future__ import annotations
@@ -276,6 +281,33 @@ def _parse_set(text: str) -> tuple[str, str, Any]:
     return section, key, value
 
 
+# ---------------------------------------------------------------- hardware limits
+
+# Settings that keep the machine from harm: the heaters' maxima, the build
+# volume, and the feedrate and acceleration maxima of its firmware.  A part
+# file's overrides or --set may lower them (a tighter limit is always safe),
+# never raise them above the profile file's values.
+HARDWARE_LIMITS: tuple[str, ...] = (
+    "printer.max_nozzle_c", "printer.max_bed_c",
+    "printer.bed_x_mm", "printer.bed_y_mm", "printer.height_mm",
+    "printer.max_feedrate_x_mm_s", "printer.max_feedrate_y_mm_s",
+    "printer.max_feedrate_z_mm_s", "printer.max_feedrate_e_mm_s",
+    "printer.acceleration_mm_s2",
+)
+
+
+def _check_not_raised(settings: _Settings, origins: _Origins, file_values: dict[str, Any],
+                      profile_origin: str) -> None:
+    """QR3DError, named where it was set, for a hardware limit above the profile file's value."""
+    for key in HARDWARE_LIMITS:
+        value, allowed = settings[key], file_values[key]
+        if value > allowed:
+            file, path = origins[key]
+            raise QR3DError(file, path, f"{_describe(value)} is above the profile's {_describe(allowed)}"
+                            f" ({profile_origin}): overrides and --set may lower the printer's limits"
+                            " but not raise them; a user with another printer uses another profile file")
+
+
 # ---------------------------------------------------------------- ranges
 
 # (key, predicate(value, settings), phrase) — phrase says what is required.
@@ -445,13 +477,16 @@ def load_profile(name_or_path: str, *, base_dir: Path | None = None,
         more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
         raise QR3DError(origin, missing[0], f"required setting is missing{more}")
 
+    file_values = {k: settings[k] for k in HARDWARE_LIMITS}
     if overrides is not None:
         _merge_layer(settings, origins, overrides, source or "part", "overrides", allow_top=False)
+        _check_not_raised(settings, origins, file_values, origin)
     for text_set in sets or ():
         section, key, value = _parse_set(text_set)
         where = ("--set", f"{section}.{key}")
         settings[f"{section}.{key}"] = _coerce(value, _field_types(SECTIONS[section])[key], where)
         origins[f"{section}.{key}"] = where
+        _check_not_raised(settings, origins, file_values, origin)
 
     _check_ranges(settings, origins)
     sections = {sec: cls(**{f.name: settings[f"{sec}.{f.name}"] for f in fields(cls)})

@@ -158,3 +158,78 @@ def test_atomic_write(tmp_path, capsysbinary):
     assert capsysbinary.readouterr().out == b"to stdout"
     with pytest.raises(QR3DError):
         atomic_write(tmp_path / "no" / "such" / "dir.txt", "x")
+
+
+# ---------------------------------------------------------------- hardware limits (issue 14)
+
+# the printer's settings that protect the machine: overrides / --set may lower, never raise them
+LIMITS = ("printer.max_nozzle_c", "printer.max_bed_c",
+          "printer.bed_x_mm", "printer.bed_y_mm", "printer.height_mm",
+          "printer.max_feedrate_x_mm_s", "printer.max_feedrate_y_mm_s",
+          "printer.max_feedrate_z_mm_s", "printer.max_feedrate_e_mm_s",
+          "printer.acceleration_mm_s2")
+
+
+def test_hardware_limits_are_the_printer_keys_that_protect_the_machine():
+    from qr3d_slice.profile import HARDWARE_LIMITS
+    assert set(HARDWARE_LIMITS) == set(LIMITS)
+
+
+def test_overrides_cannot_raise_the_nozzle_maximum():
+    """Today this loads, and the slicer writes M104 S400."""
+    e = err(overrides={"printer": {"max_nozzle_c": 1000}, "material": {"nozzle_c": 400}})
+    assert (e.file, e.path) == ("part.json", "overrides.printer.max_nozzle_c")
+    assert e.message.startswith("1000 is above the profile's 285 (zortrax-m200-abs.toml (bundled))")
+    assert "a user with another printer uses another profile file" in e.message
+
+
+def test_set_cannot_raise_the_nozzle_maximum():
+    e = err(sets=["printer.max_nozzle_c=286"])
+    assert (e.file, e.path) == ("--set", "printer.max_nozzle_c")
+    assert str(e).startswith("--set: printer.max_nozzle_c: 286 is above the profile's 285")
+    assert "a user with another printer uses another profile file" in e.message
+
+
+@pytest.mark.parametrize("key", LIMITS)
+def test_no_hardware_limit_can_be_raised(key):
+    section, name = key.split(".")
+    value = getattr(load_profile(NAME).printer, name)
+    raised = value + 1
+    e = err(overrides={section: {name: raised}})
+    assert e.path == f"overrides.{key}" and "another profile file" in e.message, str(e)
+    e = err(sets=[f"{key}={raised}"])
+    assert (e.file, e.path) == ("--set", key) and "another profile file" in e.message, str(e)
+
+
+@pytest.mark.parametrize("key", LIMITS)
+def test_hardware_limits_can_be_lowered_or_kept(key):
+    section, name = key.split(".")
+    value = getattr(load_profile(NAME).printer, name)
+    assert getattr(load_profile(NAME, sets=[f"{key}={value}"]).printer, name) == value
+    lower = {"printer.max_nozzle_c": 280, "printer.max_bed_c": 90}.get(key, value * 0.9)
+    if isinstance(value, int):
+        lower = int(lower)
+    p = load_profile(NAME, overrides={section: {name: lower}}, source="part.json")
+    assert getattr(p.printer, name) == lower
+
+
+def test_a_lowered_limit_still_bounds_the_material():
+    e = err(overrides={"printer": {"max_nozzle_c": 250}})
+    assert e.path == "material.nozzle_c" and "0..250" in e.message
+
+
+def test_set_may_restore_a_limit_an_override_lowered_but_not_exceed_the_file():
+    p = load_profile(NAME, overrides={"printer": {"max_nozzle_c": 250}},
+                     sets=["printer.max_nozzle_c=285"], source="part.json")
+    assert p.printer.max_nozzle_c == 285
+    e = err(overrides={"printer": {"max_nozzle_c": 250}}, sets=["printer.max_nozzle_c=290"])
+    assert e.file == "--set"
+
+
+def test_another_profile_file_may_have_higher_limits(tmp_path):
+    f = _write_profile(tmp_path, lambda t: t.replace("max_nozzle_c = 285", "max_nozzle_c = 300"))
+    p = load_profile(str(f), sets=["printer.max_nozzle_c=300", "material.nozzle_c=295"])
+    assert p.printer.max_nozzle_c == 300 and p.material.nozzle_c == 295
+    with pytest.raises(QR3DError) as ei:
+        load_profile(str(f), sets=["printer.max_nozzle_c=301"])
+    assert f"profile's 300 ({f})" in ei.value.message
