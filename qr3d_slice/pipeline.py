@@ -59,6 +59,16 @@ def checked_solid(spec, tol: float, progress: Progress = _quiet):
     return solid
 
 
+def check_printable(gcode: str, profile, *, source: str) -> None:
+    """The finished G-code read back as the printer host reads it and checked
+    against the printer's limits (printer.safety): the writer checks its
+    toolpaths, this also the profile's start and end G-code, which a part's
+    overrides may change.  printer.JobError (exit 2) names the line."""
+    from printer.gcode import parse_job
+    from printer.safety import check_job, limits_of
+    check_job(parse_job(gcode.splitlines()), limits_of(profile.printer), source=source)
+
+
 def slice_part(part: Part, progress: Progress = _quiet, *,
                until_readable: bool = False) -> SliceResult:
     from .gcode import write_gcode
@@ -88,6 +98,7 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
     plan = build_toolpaths(layers, profile)
     lap("toolpaths")
     res = write_gcode(plan, profile, name=part.name)
+    check_printable(res.text, profile, source=part.name)
     lap("gcode")
     progress(f"G-code: {res.stats.layer_count} layers, ~{res.stats.time_s / 60:.0f} min, "
              f"{res.stats.filament_g:.1f} g filament")

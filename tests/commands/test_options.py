@@ -54,3 +54,19 @@ def test_bad_outputs_fail_before_any_work(argv, phrase, capsys, tmp_path, monkey
     err = capsys.readouterr().err
     assert err.startswith("qr3d: error: ") and phrase in err
     assert list(tmp_path.iterdir()) == []        # nothing written, not even e.json
+
+
+def test_slice_refuses_start_gcode_beyond_the_printer(capsys, tmp_path):
+    """A part's overrides may change the start G-code, not the printer's limits:
+    the written G-code is checked as the host will check it, and nothing is written."""
+    import json
+    from support.parts import tag_doc
+    doc = tag_doc()
+    doc["overrides"] = {"printer": {"start_gcode": "G28\nM104 S400\n"}}
+    part = tmp_path / "hot.json"
+    part.write_text(json.dumps(doc))
+    out = tmp_path / "hot.gcode"
+    assert main(["slice", str(part), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "M104 S400: nozzle target 400" in err and "printer.max_nozzle_c" in err
+    assert not out.exists()
