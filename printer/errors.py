@@ -24,11 +24,18 @@ class PortError(StreamError):
 class _Stopped(StreamError):
     """A job that stopped part-way; ``where`` says where (may be empty, e.g. during the
     handshake) and ``resume_from_line`` is the command line to resume from (None: none left
-    or unknown).  Arguments are kept in ``args`` so the error pickles like any exception."""
+    or unknown).  It is the first line that may not have run *if the board resets*: the
+    acknowledged moves still in the printer's planner are counted as lost; a resumed run
+    that finds the board still running continues after the last line it took instead.
+    ``board_reset``: True if the host saw the board reset, False if it knows the board kept
+    running, None if it cannot tell (port gone, no answer, halted).  Arguments are kept in
+    ``args`` so the error pickles like any exception."""
 
-    def __init__(self, reason: str, where: str = "", resume_from_line: int | None = None):
-        super().__init__(reason, where, resume_from_line)
+    def __init__(self, reason: str, where: str = "", resume_from_line: int | None = None,
+                 board_reset: bool | None = None):
+        super().__init__(reason, where, resume_from_line, board_reset)
         self.reason, self.where, self.resume_from_line = reason, where, resume_from_line
+        self.board_reset = board_reset
 
     def __str__(self) -> str:
         return f"{self.reason}; {self.where}" if self.where else self.reason
@@ -41,15 +48,19 @@ class JobFailed(_Stopped):
 
 class StreamInterrupted(_Stopped):
     """Ctrl-C.  Raised after heaters, fan and motors off was sent; ``heaters_confirmed``
-    says whether the printer acknowledged it."""
+    says whether the printer confirmed it, ``note`` why not when the host knows (a heating
+    wait on a firmware without EMERGENCY_PARSER).  The board keeps running
+    (``board_reset`` False) and finishes what it holds."""
 
     def __init__(self, where: str = "", resume_from_line: int | None = None,
-                 heaters_confirmed: bool = False):
+                 heaters_confirmed: bool = False, board_reset: bool | None = False, note: str = ""):
         # no "interrupted" in the text: the type says it, and a CLI prints "interrupted: {e}"
-        super().__init__("heaters, fan and motors off" if heaters_confirmed else
-                         "the printer did not confirm heaters off; check it", where, resume_from_line)
-        self.args = (where, resume_from_line, heaters_confirmed)
+        reason = ("heaters, fan and motors off" if heaters_confirmed else
+                  "the printer did not confirm heaters off" + (f" ({note})" if note else "") + "; check it")
+        super().__init__(reason, where, resume_from_line, board_reset)
+        self.args = (where, resume_from_line, heaters_confirmed, board_reset, note)
         self.heaters_confirmed = heaters_confirmed
+        self.note = note
 
 
 __all__ = ["StreamError", "JobError", "PortError", "JobFailed", "StreamInterrupted"]

@@ -19,9 +19,13 @@ import serial
 from . import registration  # noqa: F401  (sim:// handler)
 from .errors import JobError, JobFailed, PortError, StreamInterrupted
 from .gcode import GcodeError, Job, parse_job
-from .link import READ_SLICE, Link, LinkError, Listener
+from .link import HEAT_WAITS, READ_SLICE, Link, LinkError, Listener, PrinterReset
 from .log import Transcript
 from .progress import Progress
+from .resume import plan_resume
+from .safety import MachineLimits, check_job
+
+BOOT_WAIT = 3.0      # seconds of silence that mean a board did not reset when opened
 
 
 @dataclass(frozen=True)
@@ -30,7 +34,11 @@ class StreamOptions:
     fast: bool = False          # two lines in flight (docs/printer.md: fast mode's limits)
     resume_from_line: int = 1   # first command line to send (1-based, comments removed)
     log: str | None = None      # append a timestamped transcript here
-    timeout: float = 10.0       # seconds of silence before the host re-synchronises
+    timeout: float = 10.0       # the most silence before the host re-synchronises (a lost ok
+                                # is found sooner, from what the printer holds)
+    z_unmoved: bool = False     # resuming after a reset: the user confirms head and bed did
+                                # not move, so Z may be set to the last height (docs: Resuming)
+    limits: MachineLimits | None = None   # every command is checked against these first
 
 
 @dataclass(frozen=True)
@@ -40,6 +48,11 @@ class StreamReport:
     resends: int                # Resend requests the firmware made
     recoveries: int             # re-synchronisations the host ran
     anomalies: tuple[str, ...]  # what the link could not guarantee (fast mode); warnings
+    board_reset: bool | None = None     # the board had reset when the host connected
+    resumed_from: int | None = None     # a resumed run: the line it started with (after the
+                                        # lines a board that did not reset already had)
+    skipped: int = 0                    # lines from resume_from_line on the board already had
+    preamble: tuple[str, ...] = ()      # host lines sent before the job's (re-heat, re-home)
 
 
 class _Quiet(Listener):
@@ -81,8 +94,13 @@ def open_port(port: str, baud: int, write_timeout: float):
         raise PortError(describe_open_error(port, e)) from None
 
 
-def _where(link: Link | None, job: Job) -> tuple[str, int | None]:
-    """Where the job stands, for error messages, and the line to resume from."""
+def _where(link: Link | None, job: Job, planner_lost: bool = True) -> tuple[str, int | None]:
+    """Where the job stands, for error messages, and the line to resume from.
+
+    ``planner_lost``: the board may reset before it runs what it holds (any
+    failure but Ctrl-C, after which it runs on), so the advised line is the
+    first one that may not have run then; a resumed run that finds the board
+    still running skips what it had."""
     if link is None or link.job is None:
         return "", None                # stopped before streaming began
     total = len(job)
@@ -90,14 +108,22 @@ def _where(link: Link | None, job: Job) -> tuple[str, int | None]:
     parts = [f"last acknowledged line: {done} of {total}"]
     if done:
         parts[0] += f" (file line {job.commands[done - 1].source_line})"
+    resume = link.resume_point(planner_lost)
+    if resume <= done:
+        span = f"{resume}" if resume == done else f"{resume}-{done}"
+        parts.append(f"line{'s' if resume < done else ''} {span} may not have run yet (the "
+                     "printer's planner held them): lost if the board resets")
     flight = [n for n in link.unconfirmed() if n > done]
     if flight:
         span = f"{flight[0]}" if len(flight) == 1 else f"{flight[0]}-{flight[-1]}"
         parts.append(f"line{'s' if len(flight) > 1 else ''} {span} in flight, fate unknown")
-    resume = None
-    if done < total:
-        resume = max(done + 1, link.start_index + 1)
-        parts.append(f"resume with --resume-from-line {resume}")
+    if resume > total:
+        return "; ".join(parts), None
+    advice = f"resume with --resume-from-line {resume}"
+    if resume <= done or flight:
+        advice += (" (on reconnecting the host asks the printer: if it did not reset it "
+                   "continues after the last line the printer took)")
+    parts.append(advice)
     return "; ".join(parts), resume
 
 
@@ -113,6 +139,8 @@ def _checked_job(lines: Sequence[str], options: StreamOptions, source: str) -> J
         raise JobError(f"--resume-from-line {start}: {source} has command lines 1-{len(job)}")
     if not options.timeout > 0:
         raise JobError("--timeout must be positive")
+    if options.limits is not None:          # before the port is even opened
+        check_job(job, options.limits, source=source, start=start)
     return job
 
 
@@ -144,30 +172,51 @@ def stream(lines: Sequence[str], port: str, options: StreamOptions = StreamOptio
     try:
         link = Link(ser, fast=options.fast, timeout=options.timeout, transcript=transcript,
                     listener=shown)
+        board = link.connect(boot_wait=BOOT_WAIT)
+        first, preamble, skipped = start, (), 0
         if start > 1:
-            shown.on_note(f"resuming at line {start} of {len(job)} (file line "
-                          f"{job.commands[start - 1].source_line}); after a reconnect the board "
-                          "has reset: heaters, homing and position are your G-code's business")
-        link.connect()
-        stats = link.stream(job, start - 1)
+            # the board's own line counter says what it took if it did not reset
+            temps = {} if board.reset else link.query_temps()
+            try:
+                plan = plan_resume(job, start, board, temps, options.z_unmoved)
+            except JobError:
+                link.restore_counter()
+                raise
+            transcript.event(plan.note + (f"; preamble: {list(plan.preamble)}" if plan.preamble else ""))
+            shown.on_note(plan.note)
+            first, preamble, skipped = plan.first, plan.preamble, plan.skipped
+            shown.start = min(first, len(job)) - 1
+        stats = link.stream(job, first - 1, preamble=preamble)
         shown.finish()
-        return StreamReport(len(job) - start + 1, time.monotonic() - t0, stats.resends,
-                            stats.recoveries, tuple(stats.anomalies))
+        return StreamReport(max(0, len(job) - first + 1), time.monotonic() - t0, stats.resends,
+                            stats.recoveries, tuple(stats.anomalies), board_reset=board.reset,
+                            resumed_from=first if start > 1 else None, skipped=skipped,
+                            preamble=tuple(preamble))
     except KeyboardInterrupt:
         # said at once: the shutdown below can take seconds on a busy printer
         shown.on_note("interrupted: stopped sending; turning heaters, fan and motors off")
-        confirmed = False
+        confirmed, note = False, ""
         if link is not None:
+            busy = link.busy_with()
             try:
                 confirmed = link.shutdown()
             except (LinkError, KeyboardInterrupt):
                 pass
+            if not confirmed and busy and busy.split()[0].upper() in HEAT_WAITS:
+                note = (f"it is in a heating wait ({busy}) and reads no commands until that ends: "
+                        "its firmware seems to lack EMERGENCY_PARSER, which ends the wait at M108; "
+                        "the heaters go off only once the wait is over")
         shown.clear()                  # the caller's messages go on a line of their own
-        raise StreamInterrupted(*_where(link, job), heaters_confirmed=confirmed) from None
+        raise StreamInterrupted(*_where(link, job, planner_lost=False), heaters_confirmed=confirmed,
+                                board_reset=False, note=note) from None
+    except JobError:
+        shown.clear()                  # a resume that cannot be done: nothing of the job was sent
+        raise
     except LinkError as e:
         shown.clear()
         transcript.event(f"failed: {e}")
-        raise JobFailed(str(e), *_where(link, job)) from None
+        raise JobFailed(str(e), *_where(link, job),
+                        board_reset=True if isinstance(e, PrinterReset) else None) from None
     except Exception as e:            # a bug in the link: still a failed job, not a traceback
         shown.clear()
         transcript.event("internal error:\n" + traceback.format_exc())

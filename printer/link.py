@@ -16,7 +16,13 @@ design, and why each rule is safe, is written up in docs/printer.md; in short:
   then a *fence* -- an unnumbered unknown command whose echo proves every
   answer to earlier lines has arrived.  The lines sent but not accepted are
   then re-sent from k; lines whose ok came although Marlin never took their
-  number ran unnumbered and get their number filled with a harmless M105.
+  number ran unnumbered and get their number filled with a harmless M105;
+* a lost ok is noticed as soon as the printer's silence is no longer
+  explained by what it holds (motion.PlannerModel: the moves in its planner,
+  timed from the G-code), not after the whole --timeout;
+* line numbers are a fixed function of the command line (wire_number), so a
+  host that reconnects to a board that did not reset can read, from the
+  board's own line counter, exactly which command it took last.
 """
 from __future__ import annotations
 
@@ -28,14 +34,45 @@ from serial.serialutil import SerialException, SerialTimeoutException
 
 from .gcode import Job
 from .log import Transcript
+from .motion import Motion, PlannerModel, motions
 from .protocol import (Echo, Fatal, FirmwareError, LineError, Noise, Ok, Resend,
                        Start, Temps, Unknown, fence_line, fence_token, frame, parse_response,
                        probe_line)
 
 READ_SLICE = 0.02        # port read timeout: how often the loop checks its clocks
+FINE_SLICE = 0.002       # ... while a deadline is nearer than READ_SLICE (an ok is due)
 FAST_WINDOW = 2          # lines in flight in fast mode (see docs: why 2)
 RX_BUDGET = 127          # Marlin RX_BUFFER_SIZE 128, minus one
 POLL_FILL = "M105"       # harmless filler / temperature poll
+POLL_EVERY = 300         # a numbered M105 before command lines 1, 301, 601, ...
+COUNTER_PROBE = 99_999_999   # probe number above any line counter: asks a board where it is
+RTO_MIN = 0.004          # floor of the ok allowance beyond the printer's own time (s)
+HEAT_WAITS = ("M109", "M190")
+
+
+def slot_before(line: int) -> bool:
+    """Whether a poll (numbered M105) goes right before command line ``line`` (1-based)."""
+    return (line - 1) % POLL_EVERY == 0
+
+
+def wire_number(line: int) -> int:
+    """The line number command line ``line`` (1-based) always goes out with.
+
+    Numbering is a fixed function of the command line, in every run: M110 N0,
+    the poll before line 1 is N1, line 1 is N2, ... with one poll number before
+    every POLL_EVERY lines.  A resumed run renumbers the firmware (M110) so that
+    its first line gets the same number.  So a board's line counter names the
+    last command it took (last_command), whichever run sent it.
+    """
+    return line + 1 + (line - 1) // POLL_EVERY
+
+
+def last_command(n: int) -> int:
+    """The last command line (1-based, 0: none) whose number is <= ``n``: wire_number's inverse."""
+    if n < 1:
+        return 0
+    block, off = divmod(n - 1, POLL_EVERY + 1)
+    return block * POLL_EVERY + off         # off 0 is the poll: the block before ends there
 
 
 class LinkError(Exception):
@@ -67,6 +104,9 @@ class WireLine:
     framed: bytes
     acked: bool = False
     sends: int = 0
+    t_sent: float = 0.0        # last time it was written
+    tx_end: float = 0.0        # earliest its last byte can reach the printer (byte rate)
+    motion: Motion | None = None   # what the firmware does with it (job lines; None: instant)
 
 
 @dataclass
@@ -78,7 +118,21 @@ class Stats:
     timeouts: int = 0
     fills: int = 0             # line numbers filled because their text already ran
     polls: int = 0
+    early: int = 0             # syncs started because an ok was overdue (before --timeout)
+    late: int = 0              # ... of which the ok had only been late (not a recovery)
     anomalies: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Board:
+    """What the handshake learnt about the board before renumbering it."""
+    reset: bool                # it reset: a "start" banner came, or its line counter was 0
+    last_line: int             # its line counter (the last number it accepted)
+
+    @property
+    def last_command(self) -> int:
+        """The command line its counter names (meaningful only if it did not reset)."""
+        return last_command(self.last_line)
 
 
 class Listener:
@@ -102,14 +156,13 @@ class _Window:
 class Link:
     def __init__(self, port, *, fast: bool = False, timeout: float = 10.0,
                  max_inflight: int | None = None, rx_budget: int = RX_BUDGET,
-                 temp_poll: float = 5.0, transcript: Transcript | None = None,
+                 transcript: Transcript | None = None,
                  listener: Listener | None = None, clock=time.monotonic):
         self.port = port
         self.fast = fast
         self.timeout = timeout
         self.max_inflight = max_inflight or (FAST_WINDOW if fast else 1)
         self.rx_budget = rx_budget
-        self.temp_poll = temp_poll
         self.log = transcript or Transcript(None)
         self.listener = listener or Listener()
         self.clock = clock
@@ -121,12 +174,19 @@ class Link:
                 port.timeout = READ_SLICE
         except (SerialException, OSError, ValueError) as e:
             raise PortLost(f"cannot configure the port: {e}") from None
+        self._slice = READ_SLICE
+        try:                           # 10 bits a byte; the wire is busy until _tx_free
+            self._byte_time = 10.0 / float(port.baudrate)
+        except (AttributeError, TypeError, ValueError, ZeroDivisionError):
+            self._byte_time = 0.0
+        self._tx_free = 0.0
+        self._behind = 0               # fast mode: oks in a row that came a line late
+        self._behind_limit = 3
         self._rx = bytearray()
         self._lines: deque[str] = deque()
         self._quiet_since = clock()    # last meaningful line received or line sent
         self._heard = clock()          # last meaningful line received
-        self._last_temps = 0.0
-        self._last_poll = 0.0
+        self._alive = clock()          # last line from a running firmware (not its boot)
         self._prev = None              # what the next "ok" belongs to (see _on_ok)
         self._last_error: LineError | None = None
         self._token = 0
@@ -147,6 +207,17 @@ class Link:
         self.start_index = 0
         self._halt_seen_at: float | None = None
         self.sent_after_halt = 0
+        # timing: the printer's queue, the link's round trip
+        self.model = PlannerModel()
+        self.motions: list[Motion] = []
+        self._srtt: float | None = None
+        self._rttvar = 0.0
+        self._last_ok_t = 0.0
+        self._resend_at = 0.0
+        self._acked_sent = 0.0         # when the line acknowledged last was sent
+        self._counter: int | None = None   # the firmware's line counter, when known for sure
+        self._pre: deque[str] = deque()
+        self.board: Board | None = None
 
     # ================================================================== I/O
     def _write(self, text: str) -> None:
@@ -157,13 +228,21 @@ class Link:
             raise PortLost(f"lost connection to the printer ({e})") from None
         self.stats.bytes_sent += len(data)
         self._quiet_since = self.clock()
+        self._tx_free = max(self._quiet_since, self._tx_free) + len(data) * self._byte_time
         if self._halt_seen_at is not None:
             self.sent_after_halt += 1
         self.log.sent(text)
 
-    def _read_some(self) -> None:
+    def _read_some(self, deadline: float | None = None, ready_only: bool = False) -> None:
+        # wake up in time for a near deadline (an ok due in a few ms), not READ_SLICE later
+        near = deadline is not None and deadline - self.clock() < READ_SLICE
+        want = FINE_SLICE if near else READ_SLICE
         try:
+            if want != self._slice:
+                self.port.timeout = self._slice = want
             waiting = self.port.in_waiting
+            if ready_only and not waiting:
+                return
             data = self.port.read(waiting or 1)
         except (SerialException, OSError, TypeError, AttributeError) as e:
             # pyserial raises TypeError/AttributeError from a port closed under it
@@ -189,8 +268,12 @@ class Link:
         """The next response, or None once ``deadline`` passes without one."""
         while not self._lines:
             if self.clock() >= deadline:
-                return None
-            self._read_some()
+                # a host that woke up late: what had arrived by then is not "too late"
+                self._read_some(deadline, ready_only=True)
+                if not self._lines:
+                    return None
+                break
+            self._read_some(deadline)
         line = self._lines.popleft()
         self.log.received(line)
         r = parse_response(line)
@@ -202,12 +285,13 @@ class Link:
         if isinstance(r, Noise):
             return                      # garbage neither proves life nor changes state
         self._quiet_since = self._heard = self.clock()
+        if not isinstance(r, Start):
+            self._alive = self._heard
         if isinstance(r, Fatal):
             self._halt(r.text)
         temps = r.temps if isinstance(r, (Temps, Ok)) and r.temps else None
         if temps:
             self.temps.update(temps)
-            self._last_temps = self.clock()
             self.listener.on_temps(dict(self.temps))
         if isinstance(r, FirmwareError):
             self.listener.on_note(f"printer reports: {r.text}")
@@ -235,18 +319,22 @@ class Link:
         raise PrinterHalted("the printer stopped: " + "; ".join(messages))
 
     # ============================================================ handshake
-    def connect(self, boot_wait: float = 3.0, quiet: float = 0.25, attempts: int = 3) -> None:
-        """Wait for the (re)booting board, then number lines from 1.
+    def connect(self, boot_wait: float = 3.0, quiet: float = 0.25, attempts: int = 3) -> Board:
+        """Wait for the (re)booting board, ask where its line counter is, then number from 1.
 
         Opening the port resets most boards (DTR): the bootloader eats input
         for a second or two, then Marlin prints "start" and a banner.  Wait
-        for that to settle (or for silence, for boards that do not reset),
-        then send M110 N0 + probe + fence until the probe's "Resend: 1"
-        proves the firmware counts from our line 1.  A silent port fails
-        after ``attempts`` x 4.5 s at most.
+        for that to settle (or for silence, for boards that do not reset).
+        Then, before renumbering anything, a probe above any number
+        (COUNTER_PROBE) makes the board say its counter: a fresh board wants
+        line 1, one that kept running wants the line after the last it took
+        (``Board``; a resumed run needs it).  Then M110 N0 + probe + fence
+        until the probe's "Resend: 1" proves the firmware counts from our
+        line 1.  A silent port fails after ``attempts`` x 4.5 s at most.
         """
         t0 = self.clock()
         seen = False
+        reset = False
         last = t0
         while True:
             now = self.clock()
@@ -255,23 +343,82 @@ class Link:
             r = self._next(deadline=min(t0 + boot_wait, last + quiet) if seen else t0 + boot_wait)
             if r is not None and not isinstance(r, Noise):
                 seen = True
+                reset = reset or isinstance(r, Start)
                 last = self.clock()
         self.log.event("handshake")
+        t = min(self.timeout, 1.5)
         for _ in range(attempts):
             try:
-                w = self._sync([frame(0, "M110 N0")], None, timeout=min(self.timeout, 1.5))
-            except (PrinterReset, NotResponding):
-                continue                # a slow boot: its banner came late; try again
+                w = self._sync([], None, timeout=t, probe_n=COUNTER_PROBE)
+                counter = w.resend - 1
+                w = self._sync([frame(0, "M110 N0")], None, timeout=t)
+            except PrinterReset:
+                reset = True            # a slow boot: its banner came late; try again
+                continue
+            except NotResponding:
+                continue
             if w.resend == 1:
                 self.advanced = any(o[0] in ("n", "unnumbered") for o in w.oks)
-                self.log.event(f"ready (advanced ok: {self.advanced})")
-                return
+                self.board = Board(reset=reset or counter == 0, last_line=counter)
+                self._counter = 0
+                self.log.event(f"ready (advanced ok: {self.advanced}; the board "
+                               f"{'reset' if self.board.reset else 'did not reset'}, "
+                               f"its counter was {counter})")
+                return self.board
         raise NotResponding("the printer does not answer (wrong port or baud rate, "
                             "or the firmware is not Marlin?)")
 
+    def query_temps(self) -> dict:
+        """The heaters' state ({'T': (current, target), ...}; {} if no answer), right
+        after connect: one numbered M105 (a board that is heating reports by itself)."""
+        self._write(frame(1, POLL_FILL))
+        self.max_sent = max(self.max_sent, 1)
+        self._counter = None            # 0 or 1 now: stream() renumbers anyway
+        patience = min(self.timeout, 3.0)
+        start = self.clock()
+        while True:
+            # a board that ran on may still be busy with what it holds: wait while it
+            # shows life (busy keepalives), as long as a sync would
+            r = self._next(deadline=max(start, self._heard) + patience)
+            if r is None or isinstance(r, (Resend, LineError)):
+                return {}
+            if isinstance(r, (Ok, Temps)) and r.temps:
+                return dict(r.temps)
+
+    def restore_counter(self) -> None:
+        """Put the board's line counter back where connect() found it (a resume that was
+        refused must leave the board as it was: its counter is how a later run knows what
+        it took).  Best effort."""
+        if self.board is not None and not self.board.reset:
+            try:
+                self._rebase(self.board.last_line)
+            except LinkError:
+                pass
+
+    def _rebase(self, base: int) -> None:
+        """Set the firmware's line counter to ``base`` (M110), proven by the probe's Resend.
+
+        Safe: nothing is in flight, and M110 is exempt from the number check,
+        so it is taken whatever the counter says."""
+        for _ in range(3):
+            try:
+                w = self._sync([frame(0, f"M110 N{base}")], None, timeout=min(self.timeout, 1.5),
+                               probe_n=max(self.max_sent, base) + 2)
+            except NotResponding:
+                continue
+            if w.resend == base + 1:
+                break
+        else:
+            raise NotResponding("the printer did not take M110 (renumbering for the resumed job)")
+        self.log.event(f"renumbered: the next line is N{base + 1}")
+        self._counter = base
+        self.next_n = self.send_ptr = base + 1
+        self.max_sent = self.wire_done = base
+
     # ============================================================== syncing
     def _sync(self, pre: list[str], expect: int | None, timeout: float,
-              first_error: LineError | None = None, give_up: float | None = None) -> _Window:
+              first_error: LineError | None = None, give_up: float | None = None,
+              probe_n: int | None = None, backoff: float | None = None) -> _Window:
         """Learn the firmware's position and collect every pending answer.
 
         ``expect``: the number a Resend already asked for, or None when the
@@ -283,7 +430,9 @@ class Link:
         anyway (drained by another refused line, merged into a line whose
         newline noise destroyed) are sent again after a short back-off; extra
         copies are harmless.  Raises NotResponding after ``give_up`` seconds
-        (default 3 x ``timeout``) without a single meaningful line.
+        (default 3 x ``timeout``) without a single meaningful line.  ``probe_n``:
+        the probe's number (default: above anything sent); ``backoff``: the first
+        wait before sending a probe or fence again (default 0.25 s).
         """
         give_up = 3 * timeout if give_up is None else give_up
         for text in pre:
@@ -292,7 +441,7 @@ class Link:
         mine: set[int] = set()
 
         def send_probe():
-            self._write(probe_line(self.max_sent + 2))
+            self._write(probe_line(self.max_sent + 2 if probe_n is None else probe_n))
 
         def send_fence():
             self._token += 1
@@ -303,7 +452,7 @@ class Link:
             send_probe()
         else:
             send_fence()
-        backoff = min(0.25, timeout / 2)
+        backoff = min(0.25 if backoff is None else backoff, timeout / 2)
         started = self.clock()
         next_try = started + backoff
         while True:
@@ -365,19 +514,21 @@ class Link:
             elif not isinstance(r, Noise):
                 self._prev = None
 
-    def _recover(self, reason: str, expect: int | None = None, count: bool = True) -> None:
+    def _recover(self, reason: str, expect: int | None = None, count: bool = True,
+                 backoff: float | None = None, early: bool = False) -> None:
         """Find out exactly where the firmware is, then continue from there.
 
         ``expect``: the line a Resend asked for.  After a Resend the firmware
         accepts nothing until it gets that number (every later line in flight
         has a higher one), so its position is known and final.
         """
-        self.stats.recoveries += count
+        self.stats.recoveries += count and not early
         self.log.event(f"recovery ({reason}); in flight: {[l.n for l in self.inflight]}")
         try:
             # a 2 s floor: a loaded host machine must not end a job for a hiccup
             w = self._sync([], expect, timeout=self.timeout, give_up=max(3 * self.timeout, 2.0),
-                           first_error=self._last_error if expect is not None else None)
+                           first_error=self._last_error if expect is not None else None,
+                           backoff=backoff)
         except NotResponding:
             raise NotResponding(f"the printer stopped responding ({reason})") from None
         fw_last = w.resend - 1
@@ -407,6 +558,11 @@ class Link:
                     owed.popleft()
                 else:
                     surplus += 1
+        if early:
+            if owed or fw_last < self.max_sent:
+                self.stats.recoveries += 1          # an ok was lost, or a line was
+            else:
+                self.stats.late += 1                # the ok was only late (a busy host)
         for l in accepted:
             self._ack(l)
 
@@ -455,21 +611,27 @@ class Link:
         return f"N{l.n}"
 
     def _new_line(self) -> WireLine | None:
-        now = self.clock()
-        if self._job_ptr < len(self.job.commands) and now - self._last_temps > self.temp_poll \
-                and now - self._last_poll > self.temp_poll:
-            self._last_poll = now
-            text, job, kind = POLL_FILL, None, "poll"
-            self.stats.polls += 1
+        n = self.next_n
+        motion = None
+        if self._pre:                  # the resume preamble, numbered just below the job
+            text, job, kind = self._pre.popleft(), None, "pre"
+            motion = Motion(None, waits=True)   # heating, homing: no estimate of its own
         elif self._job_ptr < len(self.job.commands):
-            c = self.job.commands[self._job_ptr]
-            text, job, kind = c.text, self._job_ptr, "job"
-            self._job_ptr += 1
+            line_no = self._job_ptr + 1
+            if slot_before(line_no) and n == wire_number(line_no) - 1:
+                text, job, kind = POLL_FILL, None, "poll"
+                self.stats.polls += 1
+            else:
+                if n != wire_number(line_no):
+                    raise LinkError(f"internal error (line {line_no} would go out as N{n}, "
+                                    f"not N{wire_number(line_no)})")
+                text, job, kind = self.job.commands[self._job_ptr].text, self._job_ptr, "job"
+                motion = self.motions[self._job_ptr]
+                self._job_ptr += 1
         else:
             return None
-        n = self.next_n
         self.next_n += 1
-        line = WireLine(n, text, job, kind, frame(n, text).encode("latin-1"))
+        line = WireLine(n, text, job, kind, frame(n, text).encode("latin-1"), motion=motion)
         self.history[n] = line
         return line
 
@@ -490,6 +652,8 @@ class Link:
             if self.inflight and self.inflight_bytes + size > self.rx_budget:
                 return
             self._write(line.framed.decode("latin-1"))
+            line.t_sent = self.clock()
+            line.tx_end = self._tx_free
             line.sends += 1
             self.stats.sent += 1
             self.inflight.append(line)
@@ -503,7 +667,12 @@ class Link:
             self.inflight_bytes -= len(line.framed) + 1
         except ValueError:
             pass
+        if line.acked:
+            return
         line.acked = True
+        self._acked_sent = line.t_sent
+        if line.kind == "job" and line.motion is not None and line.motion.move:
+            self.model.acked(line.job, line.motion.seconds, self.clock(), since=line.t_sent)
         while (nxt := self.history.get(self.wire_done + 1)) is not None and nxt.acked:
             self.wire_done += 1
         self._mark_done(line)
@@ -518,6 +687,8 @@ class Link:
 
     def _on_ok(self, r: Ok) -> None:
         prev, self._prev = self._prev, None
+        now = self.clock()
+        last_ok, self._last_ok_t = self._last_ok_t, now
         if prev == "resend":
             self._await_clear = False  # clear to send the requested line
             return
@@ -529,18 +700,34 @@ class Link:
                 self._ack(head)        # our own command, unknown to this firmware
             return                     # else: a fragment of a cut line; nothing ran
         if r.temps:
-            if head is not None and head.text == POLL_FILL:
-                self._ack(head)
+            polls = [l for l in self.inflight if l.text == POLL_FILL]
+            if polls:                  # an M105's answer: it and every line before it ran
+                for l in list(self.inflight):
+                    self._ack(l)
+                    if l is polls[0]:
+                        break
             return
+        if head is None:
+            self.log.event("ok with nothing in flight (ignored)")
+            return
+        # the round trip, from the head's own ok when the printer had no reason to hold it
+        # (Karn: a line sent once)
+        t0 = max(head.t_sent, last_ok)
+        expected = self._expected_ok(head, t0)
+        if (head.sends == 1 and expected is not None and expected <= t0
+                and (r.n is None or r.n == head.n)):
+            self._sample(now - t0)
         if r.n is not None:
             for l in list(self.inflight):
                 if l.n <= r.n:
                     self._ack(l)       # earlier ones ran before it: their oks were lost
-            return
-        if head is not None:
-            self._ack(head)
         else:
-            self.log.event("ok with nothing in flight (ignored)")
+            behind = len(self.inflight) > 1 and self._late_for(head, expected, now)
+            self._ack(head)
+            if behind:
+                return self._one_behind()
+        if r.advanced and r.planner_free is not None:   # ADVANCED_OK: the planner's exact fill
+            self.model.occupancy(r.planner_free, now, since=self._acked_sent)
 
     def _on_resend(self, r: Resend) -> None:
         self.stats.resends += 1
@@ -553,6 +740,7 @@ class Link:
             self.inflight_bytes = 0
             self.send_ptr = line.n
             self._await_clear = True
+            self._resend_at = self.clock()
             return
         self._recover(f"Resend: {r.n}", expect=r.n)
 
@@ -577,18 +765,30 @@ class Link:
         elif not isinstance(r, Noise):
             self._prev = None
 
-    def stream(self, job: Job, start: int = 0) -> Stats:
-        """Send job.commands[start:]; returns when the firmware took all of them."""
+    def stream(self, job: Job, start: int = 0, preamble=()) -> Stats:
+        """Send job.commands[start:]; returns when the firmware took all of them.
+
+        ``preamble``: host lines sent first (a resume's re-heat and re-homing).
+        Unless this continues where connect() left the numbering (a job from
+        line 1), the firmware is renumbered first so that every job line gets
+        its wire_number."""
         self.job = job
         self.start_index = start
         self._job_ptr = start
         self._job_done = [i < start for i in range(len(job.commands))]
         self.done_upto = start
-        self._last_temps = self.clock() if self.temps else 0.0
+        self._pre = deque(preamble)
+        if start >= len(job.commands) and not self._pre:
+            return self.stats          # a board that ran on had every line already
+        self.motions = motions(c.text for c in job.commands)
+        first = start + 1
+        base = wire_number(first) - 1 - slot_before(first) - len(self._pre)
+        if base != self._counter:
+            self._rebase(base)
         while True:
             self._fill_window()
-            finished = (self._job_ptr >= len(job.commands) and self.send_ptr >= self.next_n
-                        and not self.inflight and not self._await_clear)
+            finished = (self._job_ptr >= len(job.commands) and not self._pre
+                        and self.send_ptr >= self.next_n and not self.inflight and not self._await_clear)
             if finished:
                 # Prove the firmware took the last line (a line can vanish silently
                 # when noise merges it into its neighbour).
@@ -596,41 +796,142 @@ class Link:
                 if self.send_ptr >= self.next_n:
                     return self.stats
                 continue
-            r = self._next(deadline=self._quiet_since + self.timeout)
+            ceiling = self._quiet_since + self.timeout
+            early = self._ok_deadline()
+            r = self._next(deadline=ceiling if early is None else min(ceiling, early))
             if r is None:
-                self.stats.timeouts += 1
+                overdue = early is not None and self.clock() < ceiling
+                if overdue:
+                    self.stats.early += 1
+                else:
+                    self.stats.timeouts += 1
                 if self._await_clear and not self.inflight:
                     self._await_clear = False   # the ok after Resend was lost
                     self._prev = None
                     continue
                 self._prev = None
-                self._recover("no answer within the timeout")
+                if overdue:
+                    waited = self.clock() - self.inflight[0].t_sent
+                    self._recover(f"no ok within {1000 * waited:.0f} ms: more than the printer's "
+                                  "queue explains", backoff=min(0.25, max(0.02, 4 * self._rto())),
+                                  early=True)
+                else:
+                    self._recover("no answer within the timeout")
                 continue
             self._handle(r)
 
+    def _late_for(self, head: WireLine, expected: float | None, now: float) -> bool:
+        """Fast mode: could this ok be the *next* line's?  It came after that line's last
+        byte could reach the printer, later than the head's needed.  After a lost ok every
+        ok comes so, one line late: the host credits each to the line before, and its
+        window of two runs one line short (ADVANCED_OK's numbers cannot be fooled so)."""
+        if not self._byte_time or expected is None:
+            return False
+        ok_time = 3 * self._byte_time
+        late = now >= max(self.inflight[1].tx_end, expected) + ok_time
+        self._behind = self._behind + 1 if late else 0
+        return self._behind >= self._behind_limit
+
+    def _one_behind(self) -> None:
+        self._behind = 0
+        self.stats.early += 1
+        lost = self.stats.recoveries
+        self._recover("oks come one line late: one was lost", early=True,
+                      backoff=min(0.25, max(0.02, 4 * self._rto())))
+        # a false alarm (a host reading late) costs a probe: ask for more evidence next time
+        self._behind_limit = 3 if self.stats.recoveries > lost else min(2 * self._behind_limit, 64)
+
+    # ======================================================= lost-ok timing
+    def _expected_ok(self, line: WireLine, t0: float) -> float | None:
+        """When ``line``'s ok should come at the latest, the round trip aside (None: no
+        estimate, e.g. heating or homing: only --timeout and the keepalives rule).
+
+        ``t0``: when the firmware could start on it (sent, and the one before answered).
+        A move waits for room in the planner; a command that waits for the planner
+        to empty (G4, M400) for all of it."""
+        m = line.motion
+        if m is None:
+            return t0
+        if m.waits:
+            if m.seconds is None:
+                return None
+            return self.model.drained_at(t0) + m.seconds * self.model.scale
+        if m.move:
+            return self.model.room_at(t0)
+        return t0
+
+    def _ok_deadline(self) -> float | None:
+        if self.inflight:
+            head = self.inflight[0]
+            expected = self._expected_ok(head, max(head.t_sent, self._last_ok_t))
+            return None if expected is None else expected + self._rto()
+        if self._await_clear:
+            return self._resend_at + self._rto()   # the ok right behind a Resend
+        return None
+
+    def _sample(self, rtt: float) -> None:
+        """One round trip of a line the printer answered at once (RFC 6298's estimator)."""
+        if self._srtt is None:
+            self._srtt, self._rttvar = rtt, rtt / 2
+        else:
+            self._rttvar = 0.75 * self._rttvar + 0.25 * abs(self._srtt - rtt)
+            self._srtt = 0.875 * self._srtt + 0.125 * rtt
+
+    def _rto(self) -> float:
+        """How long past its expected time an ok may be late before it counts as lost.
+        (A loaded host's own late wake-ups do not count: _next reads what had arrived
+        before it gives up.)"""
+        if self._srtt is None:
+            return min(0.25, self.timeout)
+        return min(max(self._srtt + 4 * self._rttvar, RTO_MIN), self.timeout)
+
     # ============================================================= shutdown
     def shutdown(self, wait: float = 3.0) -> bool:
-        """Heaters, fan and motors off (after Ctrl-C).  Best effort; True if acked.
+        """Heaters, fan and motors off (after Ctrl-C).  Best effort; True if the printer
+        confirmed the heaters off.
 
         Sent unnumbered: Marlin accepts them whatever its line counter says,
-        and they are idempotent, so sending them twice is harmless.
+        and they are idempotent, so sending them twice is harmless.  M108 first:
+        a firmware with EMERGENCY_PARSER acts on it on arrival and ends a heating
+        wait (M109/M190), during which it reads nothing else; without it the
+        commands wait until the heating is done.  The fences behind them prove
+        they ran: an echo comes only once everything before it has run.
         """
-        cmds = ["M104 S0", "M140 S0", "M107", "M84"]
+        heat, rest = ["M108", "M104 S0", "M140 S0"], ["M107", "M84"]
+        heated: set[int] = set()
+        done: set[int] = set()
+        confirmed = False
         for _ in range(2):
-            for c in cmds:
+            for c in heat:
                 self._write(c)
-            oks = 0
+            self._token += 1
+            heated.add(self._token)
+            self._write(fence_line(self._token))
+            for c in rest:
+                self._write(c)
+            self._token += 1
+            done.add(self._token)
+            self._write(fence_line(self._token))
             end = self.clock() + wait / 2
-            while self.clock() < end and oks < len(cmds):
+            while self.clock() < end:
                 try:
                     r = self._next(deadline=end)
                 except PrinterHalted:
                     return False
-                if isinstance(r, Ok):
-                    oks += 1
-            if oks >= len(cmds):
+                tok = fence_token(r.command) if isinstance(r, Unknown) else None
+                if tok in heated:
+                    confirmed = True
+                    self.log.event("heaters off: confirmed")
+                elif tok in done:
+                    self.log.event("heaters, fan and motors off: confirmed")
+                    return True
+            if confirmed:
                 return True
         return False
+
+    def busy_with(self) -> str | None:
+        """The command the printer is still busy with (the oldest line in flight)."""
+        return self.inflight[0].text if self.inflight else None
 
     # ============================================================ reporting
     def last_done_line(self) -> int:
@@ -644,3 +945,18 @@ class Link:
         if self.job is None:
             return []
         return [self.job.commands[l.job].index for l in self.inflight if l.job is not None]
+
+    def resume_point(self, planner_lost: bool = True) -> int:
+        """The command line (1-based) a resumed job must start with.
+
+        The line after the last one confirmed, or earlier if ``planner_lost``:
+        a board that resets loses the acknowledged moves that had not run yet
+        (its planner's contents, at most PlannerModel.capacity moves), and
+        with them everything after the first of them.  Judged as of the
+        firmware's last answer -- no later than the sending of the line it
+        answered last, since the host may have read it late -- a reset comes
+        after that."""
+        first = self.done_upto
+        if planner_lost:
+            first = min([first] + self.model.pending(min(self._alive, self._acked_sent)))
+        return max(first, self.start_index) + 1

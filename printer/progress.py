@@ -39,6 +39,8 @@ class Progress(Listener):
         self.done = 0                  # lines confirmed in this run
         self.last_index = self.start   # 0-based index of the last confirmed line
         self.layer: int | None = None
+        # Cura numbers raft layers below 0 (;LAYER:-3 .. -1) and counts them in LAYER_COUNT
+        self.raft = -min([c.layer for c in self.job.commands if c.layer is not None] + [0])
         self.temps: dict = {}
         self._drawn = 0.0
         self._logged = self.t0
@@ -74,8 +76,11 @@ class Progress(Listener):
         if self.done and elapsed > 2.0 and self.done >= 0.005 * (total - self.start):
             eta = elapsed * (total - count) / self.done
         layer = ""
-        if self.layer is not None:
-            layer = f"  layer {self.layer}" + (f"/{self.job.layer_count}" if self.job.layer_count else "")
+        if self.layer is not None and self.layer < 0:
+            layer = f"  raft {self.layer + self.raft + 1}/{self.raft}"
+        elif self.layer is not None:
+            layers = self.job.layer_count - self.raft if self.job.layer_count else None
+            layer = f"  layer {self.layer + 1}" + (f"/{layers}" if layers and layers > 0 else "")
         temps = f"  {format_temps(self.temps)}" if self.temps else ""
         text = (f"{frac * 100:5.1f}%  {count}/{total}{layer}  {hms(elapsed)} eta {hms(eta)}{temps}")
         bar = width - len(text) - 3

@@ -7,9 +7,15 @@ pyserial imports ``<package>.protocol_<scheme>`` for every package in
 "printer", so this module answers ``sim://`` everywhere a real port works.
 
 URL parameters (all optional):
-    seed, speed, baud, corrupt, drop_ok, noise, disconnect_after, halt_after,
-    runaway_after, hang_after, advanced_ok (0/1), dup_tolerant (0/1), txblock (0/1),
-    boot (seconds), name (registry key: ``printer.protocol_sim.REGISTRY``).
+    seed, speed, baud, corrupt, drop_ok, noise, disconnect_after, drop_after,
+    drop_reset (0/1), reset_after, halt_after, runaway_after, hang_after,
+    advanced_ok (0/1), dup_tolerant (0/1), txblock (0/1), emergency_parser (0/1),
+    dtr_reset (0/1), boot (seconds), name (registry key: ``printer.protocol_sim.REGISTRY``).
+
+Opening a ``name`` that is already in the registry reaches *that* board
+again, with its settings (the new URL's other parameters are ignored): it
+kept running while its port was closed or gone, and it resets on the new
+opening only with ``dtr_reset=1``.  A new name is a new board, booting.
 
 A background thread runs the firmware model (sim.py).  Two wires carry the
 bytes: host->firmware bytes arrive one by one at the emulated byte rate
@@ -33,9 +39,10 @@ from .sim import Firmware, SimConfig
 REGISTRY: dict[str, Firmware] = {}
 _registry_lock = threading.Lock()
 
-_INT = {"seed", "baud", "disconnect_after", "halt_after", "runaway_after", "hang_after"}
+_INT = {"seed", "baud", "disconnect_after", "drop_after", "reset_after", "halt_after",
+        "runaway_after", "hang_after"}
 _FLOAT = {"speed", "corrupt", "drop_ok", "noise", "boot"}
-_BOOL = {"advanced_ok", "dup_tolerant", "txblock"}
+_BOOL = {"advanced_ok", "dup_tolerant", "txblock", "drop_reset", "dtr_reset", "emergency_parser"}
 
 
 def parse_url(url: str) -> SimConfig:
@@ -151,16 +158,27 @@ class Serial(SerialBase):
             raise SerialException("Port is already open.")
         if self._port is None:
             raise SerialException("Port must be configured before it can be used.")
-        self.cfg = parse_url(self.portstr)
+        cfg = parse_url(self.portstr)
+        with _registry_lock:
+            board = REGISTRY.get(cfg.name) if cfg.name else None
+        if board is not None:
+            cfg = board.cfg                  # the same board, its own settings
+            if board.port is not None and board.port is not self and board.port.is_open:
+                board.port.close()           # a new opening takes the board over
+        self.cfg = cfg
         self._cond = threading.Condition()
         self._stop = False
-        self._rng = random.Random(self.cfg.seed * 104729 + 3)
+        self._rng = random.Random(self.cfg.seed * 104729 + 3 + (board.session + 1 if board else 0))
         self._line_start = True
         self._to_fw = _Wire(self.cfg.baud, per_byte=True)
         self._to_host = _Wire(self.cfg.baud, per_byte=False)
         now = time.monotonic()
         self._t = now                        # the firmware's clock (event time)
-        self.firmware = Firmware(self.cfg, self._fw_output, now)
+        if board is not None:
+            board.attach(self._fw_output, now)
+            self.firmware = board
+        else:
+            self.firmware = Firmware(self.cfg, self._fw_output, now)
         self.firmware.port = self
         if self.cfg.name:
             with _registry_lock:

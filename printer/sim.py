@@ -18,9 +18,17 @@ with bytes that reached its RX buffer:
   temperature reports and 2 s "busy: processing" keepalives;
 * the parser of parser.cpp (case-insensitive: GCODE_CASE_INSENSITIVE is on
   in 2.1), "Unknown command" echoes, ADVANCED_OK;
-* halt, thermal runaway, silent hang and disconnect faults after N lines.
+* EMERGENCY_PARSER (off by default, as in Marlin's Configuration_adv.h):
+  M108, M112 and M410 acted on as their bytes arrive, even while a command
+  blocks (M108 ends a heating wait);
+* halt, thermal runaway, silent hang and disconnect faults after N lines;
+  a drop of the port with the board still running, and a board reset that
+  loses the planner, the queue and the line counter.
 
-Every executed command is recorded, in order, with its line number.
+Every executed command is recorded, in order, with its line number.  A
+reset *undoes* what had not physically happened yet: the entries from the
+oldest move still in the planner on move to ``lost`` (the state commands
+after it are undone too: the reset clears heaters, fan, modes, position).
 """
 from __future__ import annotations
 
@@ -42,7 +50,7 @@ BOOT_BANNER = (
 )
 
 KNOWN_G = {0, 1, 4, 20, 21, 28, 90, 91, 92}
-KNOWN_M = {17, 18, 73, 80, 81, 82, 83, 84, 92, 104, 105, 106, 107, 109, 110, 112, 114, 115, 117,
+KNOWN_M = {17, 18, 73, 80, 81, 82, 83, 84, 92, 104, 105, 106, 107, 108, 109, 110, 112, 114, 115, 117,
            118, 119, 140, 190, 201, 203, 204, 205, 206, 220, 221, 400, 410, 500, 501, 502, 503, 999}
 
 _PARAM = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
@@ -58,7 +66,13 @@ class SimConfig:
     corrupt: float = 0.0           # host->firmware: P(one bit flipped) per line
     drop_ok: float = 0.0           # firmware->host: P(an "ok" line is lost)
     noise: float = 0.0             # firmware->host: P(a garbage line before a line)
-    disconnect_after: int | None = None
+    disconnect_after: int | None = None    # the port vanishes and the board dies with it
+    drop_after: int | None = None      # the port vanishes (with that line's ok); the board runs on
+    drop_reset: bool = False           # with drop_after: the ok goes out, then the board resets
+                                       # and the port vanishes with it (native USB, power glitch)
+    reset_after: int | None = None     # the board resets after that line (its ok is sent first)
+    dtr_reset: bool = False            # re-opening the port of an existing board resets it (DTR)
+    emergency_parser: bool = False     # EMERGENCY_PARSER: M108/M112/M410 act on arrival
     halt_after: int | None = None
     runaway_after: int | None = None
     hang_after: int | None = None      # firmware freezes silently (a crash without a message)
@@ -82,6 +96,7 @@ class Executed:
     text: str                      # the command as parsed (no N, no checksum)
     known: bool
     t: float                       # simulated time
+    session: int = 0               # which opening of the port it ran under (0: the first)
 
 
 @dataclass
@@ -137,7 +152,7 @@ class Firmware:
         self.busy_until = 0.0            # real time: TX still printing (txblock)
         self.pending_drain = False
         # machine
-        self.blocks: deque[float] = deque()   # end times (simulated) of planned moves
+        self.blocks: deque[tuple[float, int]] = deque()   # (end, index in executed) of planned moves
         self.last_end = 0.0
         self.planner_started = False
         self.planner_idle_sim = 0.0
@@ -149,14 +164,22 @@ class Firmware:
         self.hotend = Heater(cfg.ambient, tau=15.0)
         self.bed = Heater(cfg.ambient, tau=40.0)
         self.t_sim_last = 0.0
+        self.sim_now = 0.0
         # records
         self.executed: list[Executed] = []
+        self.lost: list[Executed] = []   # executed, then undone by a reset (see module doc)
+        self.resets = 0
+        self.session = 0
         self.lines_done = 0              # executed commands that came numbered
+        self._fired: set[str] = set()    # one-shot faults already triggered
+        self._ep = bytearray()           # the emergency parser's current line
+        self.heat_break = False          # M108 arrived during a heating wait
         self.stats = {"lines": 0, "line_errors": 0, "unnumbered": 0, "rx_overflow": 0,
-                      "received_after_halt": 0}
+                      "received_after_halt": 0, "oks_dropped": 0}
         self.halted = False
         self.vanish_at: float | None = None   # disconnect: real time the port disappears
         self.dead = False
+        self.detached = False            # the port vanished: output goes nowhere
         self.port = None                 # the sim:// Serial running it (set by protocol_sim):
                                          # the host's settings (baudrate, write_timeout)
 
@@ -183,10 +206,13 @@ class Firmware:
                          for _ in range(self.rng.randint(1, 20)))
             self._send(b"\xfe" + junk + b"\n")
         if line.startswith("ok") and self.cfg.drop_ok and self.rng.random() < self.cfg.drop_ok:
+            self.stats["oks_dropped"] += 1
             return
         self._send(line.encode("latin-1") + b"\n")
 
     def _send(self, data: bytes) -> None:
+        if self.detached:
+            return                       # the port is gone: nobody hears it
         end = self._out(data)
         if self.cfg.txblock:
             self.busy_until = max(self.busy_until, end)
@@ -202,12 +228,35 @@ class Firmware:
         if self.halted or self.dead:
             self.stats["received_after_halt"] += data.count(b"\n")
             return
+        if self.cfg.emergency_parser and self.booted:
+            self._emergency(data)
         room = self.cfg.rx_size - len(self.rx)
         if len(data) > room:
             self.rx_overflow += len(data) - room
             self.stats["rx_overflow"] += len(data) - room
             data = data[:max(room, 0)]
         self.rx += data
+
+    def _emergency(self, data: bytes) -> None:
+        """EMERGENCY_PARSER: Marlin's serial ISR watches every byte for M108/M112/M410
+        (a line number in front is allowed) and acts at once, whatever blocks."""
+        for b in data:
+            if b in b"\r\n":
+                m = re.match(r"\s*(?:N-?\d+\s*)?M(108|112|410)(?!\d)", self._ep.decode("latin-1"))
+                self._ep.clear()
+                if not m:
+                    continue
+                if m.group(1) == "108":
+                    r = self.current
+                    if r is not None and r.letter == "M" and r.code in (109, 190):
+                        self.heat_break = True     # wait_for_heatup = false
+                elif m.group(1) == "112":
+                    self._kill(None)
+                    return
+                else:
+                    self._drop_planner(self.sim_now)   # quickstop: the planner is emptied
+            elif len(self._ep) < 96:
+                self._ep.append(b)
 
     def wants_input(self) -> bool:
         """True when the reader would consume newly arrived bytes now."""
@@ -217,6 +266,7 @@ class Firmware:
     # ------------------------------------------------------------------ loop
     def run(self, now: float) -> float | None:
         """Do everything possible at real time ``now``; return the next wake-up."""
+        self.sim_now = self.sim(now)
         if self.dead or self.halted:
             return None
         if not self.booted:
@@ -251,6 +301,8 @@ class Firmware:
                 return wake
             if self.dead or self.halted:
                 return None
+            if not self.booted:
+                return self.boot_at          # it reset: the bootloader runs first
         return now + 0.001
 
     def _read_serial(self) -> None:
@@ -351,7 +403,7 @@ class Firmware:
         return _Running(n, buffer, text, letter, code, params, known)
 
     def _planned(self, s: float) -> int:
-        while self.blocks and self.blocks[0] <= s:
+        while self.blocks and self.blocks[0][0] <= s:
             self.blocks.popleft()
         return len(self.blocks)
 
@@ -369,7 +421,7 @@ class Firmware:
         elif r.letter == "G" and r.code in (4, 28) or (r.letter == "M" and r.code in (84, 18, 400)):
             if r.phase == 0:
                 if self._planned(s):
-                    return self._blocked(r, s, self.blocks[-1])
+                    return self._blocked(r, s, self.blocks[-1][0])
                 r.phase = 1
                 if r.code == 28:
                     r.until = s + self.cfg.home_s
@@ -381,7 +433,7 @@ class Firmware:
             if s < r.until:
                 return self._blocked(r, s, r.until)
             if r.code == 28:
-                for k in ("X", "Y", "Z"):
+                for k in [k for k in ("X", "Y", "Z") if k in r.params] or ("X", "Y", "Z"):
                     self.pos[k] = 0.0
         elif r.letter == "G" and r.code == 90:
             self.relative = self.relative_e = False
@@ -436,6 +488,9 @@ class Firmware:
     def _heat_wait(self, r: _Running, s: float, heater: Heater) -> float | None:
         if heater.target <= 0:
             return None
+        if self.heat_break:              # M108 through the emergency parser
+            self.heat_break = False
+            return None
         if r.next_report == 0.0:
             r.next_report = s + 1.0
         if abs(heater.temp - heater.target) <= 1.0:
@@ -452,7 +507,7 @@ class Firmware:
     def _move(self, r: _Running, s: float) -> float | None:
         """Plan a G0/G1; returns the simulated time to retry when the planner is full."""
         if self._planned(s) >= self.cfg.planner_blocks - 1:
-            return self.blocks[0]
+            return self.blocks[0][0]
         p = r.params
         if p.get("F"):
             self.feed = p["F"] / 60.0
@@ -476,12 +531,20 @@ class Firmware:
             self.underruns += 1
         self.planner_started = True
         self.last_end = start + d / self.feed
-        self.blocks.append(self.last_end)
+        self.blocks.append((self.last_end, len(self.executed)))   # _finish logs it next
         return None
 
     def _finish(self, r: _Running, s: float, ok_sent: bool) -> None:
         self.current = None
-        self.executed.append(Executed(r.n, r.text, r.known, s))
+        self.executed.append(Executed(r.n, r.text, r.known, s, self.session))
+        c = self.cfg
+        drop = (r.n is not None and c.drop_after is not None and self.lines_done + 1 >= c.drop_after
+                and "drop" not in self._fired)
+        if drop and not c.drop_reset:
+            # the port vanishes as this line runs: its ok is lost with it; the board runs on
+            self._fired.add("drop")
+            self.detached = True
+            self.vanish_at = self.real(s)
         if not ok_sent:
             if self.cfg.advanced_ok:
                 adv = ""
@@ -492,10 +555,15 @@ class Firmware:
                 self.emit(f"ok{adv} P{free} B{self.cfg.bufsize - len(self.queue) - 1}")
             else:
                 self.emit("ok")
+        if drop and c.drop_reset:
+            # the ok went out; then the board resets and takes its USB port with it
+            self._fired.add("drop")
+            self.detached = True
+            self.vanish_at = self.real(s)
+            self.reset(s)
         if r.n is not None:
             self.lines_done += 1
             k = self.lines_done
-            c = self.cfg
             if c.runaway_after is not None and k >= c.runaway_after:
                 self._kill("Thermal Runaway, system stopped! Heater_ID: 0")
             elif c.halt_after is not None and k >= c.halt_after:
@@ -505,6 +573,63 @@ class Firmware:
             elif c.disconnect_after is not None and k >= c.disconnect_after:
                 self.dead = True                 # lines from now on are lost
                 self.vanish_at = self.real(s)
+            elif c.reset_after is not None and k >= c.reset_after and "reset" not in self._fired:
+                self._fired.add("reset")
+                self.reset(s)
+
+    # ----------------------------------------------------------- resets, ports
+    def _drop_planner(self, s: float) -> None:
+        """Planner blocks not finished by ``s`` never run: they, and everything logged
+        after the first of them, are undone."""
+        self._planned(s)
+        if self.blocks:
+            i0 = self.blocks[0][1]
+            self.lost += self.executed[i0:]
+            del self.executed[i0:]
+        self.blocks.clear()
+        self.last_end = s
+
+    def reset(self, s: float) -> None:
+        """The board resets at simulated time ``s`` (watchdog, brown-out, DTR): the
+        planner's unfinished moves, the queue, the RX buffer, heaters, position and the
+        line counter are gone; it boots again and prints its banner."""
+        self._drop_planner(s)
+        self.resets += 1
+        self.rx.clear()
+        self.buf.clear()
+        self.state = 0
+        self.queue.clear()
+        self.current = None
+        self.pending_drain = False
+        self.heat_break = False
+        self.last_N = 0
+        self.hotend.target = self.bed.target = 0.0
+        self.pos = {"X": 0.0, "Y": 0.0, "Z": 0.0, "E": 0.0}
+        self.feed = 1500.0 / 60.0
+        self.relative = self.relative_e = False
+        self.halted = self.dead = False
+        self.booted = False
+        self.boot_at = self.real(s) + self.cfg.boot
+        self.planner_started = False
+
+    def attach(self, out: Callable[[bytes], float], now: float) -> None:
+        """A new opening of the port reaches this board (see protocol_sim.Serial.open).
+
+        The board ran on while nobody listened: catch up to ``now`` with its output
+        going nowhere, then talk to the new port.  With ``dtr_reset`` opening the port
+        resets the board, as the DTR pulse does on boards with a USB-serial chip."""
+        self.detached = True
+        for _ in range(1000):
+            wake = self.run(now)
+            if wake is None or wake > now:
+                break
+        self.detached = False
+        self.vanish_at = None
+        self._out = out
+        self.busy_until = now
+        self.session += 1
+        if self.cfg.dtr_reset:
+            self.reset(self.sim(now))
 
     def _kill(self, reason: str | None) -> None:
         if reason:

@@ -23,5 +23,5 @@ def run(args: argparse.Namespace) -> int:
     res = slice_part(part, progress, until_readable=args.until_readable)
     if args.gcode:
         atomic_write(args.gcode, res.gcode)
-    return send(res.gcode.splitlines(), args, default_baud=res.part.profile.printer.baud,
+    return send(res.gcode.splitlines(), args, profile=res.part.profile,
                 source=f"{part.name} ({args.part})")

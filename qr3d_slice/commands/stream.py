@@ -11,13 +11,14 @@ from .streaming import add_stream_arguments, send
 
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("gcode", help="the G-code file to stream")
-    p.add_argument("--profile", default="zortrax-m200-abs", help="profile for the default baud")
+    p.add_argument("--profile", default="zortrax-m200-abs",
+                   help="the printer's profile: its limits every command is checked against, "
+                        "and its baud (default: the bundled Zortrax M200)")
     add_stream_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..profile import load_profile
     check_outputs([args.log])
-    baud = load_profile(args.profile).printer.baud
-    return send(read_text(args.gcode, "G-code").splitlines(), args, default_baud=baud,
-                source=args.gcode)
+    return send(read_text(args.gcode, "G-code").splitlines(), args,
+                profile=load_profile(args.profile), source=args.gcode)

@@ -26,16 +26,23 @@ def add_stream_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--log", metavar="FILE", help="append a timestamped transcript of the link to FILE")
     g.add_argument("--timeout", type=positive_float("a time in seconds"), default=10.0, metavar="S",
                    help="seconds of silence before the host re-synchronises (default 10)")
+    g.add_argument("--z-unmoved", action="store_true",
+                   help="resuming after a board reset: you confirm the head and bed did not move, "
+                        "so Z is set to the last height instead of refusing (docs/printer.md)")
 
 
-def send(lines: list[str], args: argparse.Namespace, *, default_baud: int, source: str) -> int:
-    """Stream lines to args.port with the options given; 0 once all are sent."""
+def send(lines: list[str], args: argparse.Namespace, *, profile, source: str) -> int:
+    """Stream lines to args.port with the options given, every command first
+    checked against the profile's printer (its limits, its default baud); 0
+    once all are sent."""
     from printer import StreamOptions, stream
     from printer.progress import hms
+    from printer.safety import limits_of
 
-    options = StreamOptions(baud=args.baud or default_baud, fast=bool(args.fast),
+    options = StreamOptions(baud=args.baud or profile.printer.baud, fast=bool(args.fast),
                             resume_from_line=args.resume_from_line, log=args.log,
-                            timeout=args.timeout)
+                            timeout=args.timeout, z_unmoved=bool(args.z_unmoved),
+                            limits=limits_of(profile.printer))
     report = stream(lines, args.port, options, source=source)
     extra = ""
     if report.resends or report.recoveries:

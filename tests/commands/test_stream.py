@@ -8,6 +8,7 @@ import pytest
 
 import printer.host as host
 from printer.progress import Progress
+from printer.protocol_sim import REGISTRY
 from qr3d_slice.cli import main
 from qr3d_slice.commands.streaming import add_stream_arguments
 from support.sim import executed_texts, firmware, fresh_name, job_texts, sim_url
@@ -55,14 +56,20 @@ def test_disconnect_then_resume_runs_every_line_once(job3000, capsys, stream_cmd
     assert err.startswith("qr3d: error: lost connection") and "Traceback" not in err
     m = re.search(r"last acknowledged line: (\d+) of (\d+)", err)
     resume = int(re.search(r"--resume-from-line (\d+)", err).group(1))
-    assert m and resume == int(m.group(1)) + 1
+    # the advice is the first line that may not have run if the board reset:
+    # the acknowledged moves still in its planner (at most 15) count as lost
+    assert m and int(m.group(1)) - 15 <= resume <= int(m.group(1)) + 1
     ran_before = executed_texts(firmware(first))
-    assert len(ran_before) == resume - 1
+    job = job_texts(job3000)
+    assert ran_before[:resume - 1] == job[:resume - 1]
 
+    # a new board (the sim's: a reset) runs the rest from there, after the
+    # preamble that rebuilds heaters and position (--z-unmoved: nothing moved)
     second = fresh_name()
-    rc = stream_cmd(job3000, sim_url(second), "--resume-from-line", str(resume))
+    rc = stream_cmd(job3000, sim_url(second), "--resume-from-line", str(resume), "--z-unmoved")
     assert rc == 0, capsys.readouterr().err
-    assert ran_before + executed_texts(firmware(second)) == job_texts(job3000)
+    ran_after = executed_texts(firmware(second))
+    assert ran_after[-(len(job) - resume + 1):] == job[resume - 1:]
 
 
 @pytest.mark.parametrize("fault,message", [
@@ -175,6 +182,7 @@ def test_every_flag_reaches_the_host(tmp_path, monkeypatch):
     link is tested against the simulated firmware in tests/printer)."""
     import printer
     from printer import StreamOptions, StreamReport
+    from printer.safety import MachineLimits
     seen = {}
 
     def fake_stream(lines, port, options, **kw):
@@ -186,7 +194,38 @@ def test_every_flag_reaches_the_host(tmp_path, monkeypatch):
     f.write_text("G28\n")
     assert main(["stream", str(f), "--port", "sim://x", "--baud", "9600", "--fast",
                  "--resume-from-line", "1", "--log", str(tmp_path / "l.log"),
-                 "--timeout", "2.5"]) == 0
+                 "--timeout", "2.5", "--z-unmoved"]) == 0
+    limits = MachineLimits(285, 110, (0.0, 200.0), (0.0, 200.0), (0.0, 180.0))
     assert seen == {"port": "sim://x", "options": StreamOptions(
-        baud=9600, fast=True, resume_from_line=1, log=str(tmp_path / "l.log"), timeout=2.5)}
+        baud=9600, fast=True, resume_from_line=1, log=str(tmp_path / "l.log"), timeout=2.5,
+        z_unmoved=True, limits=limits)}
 
+
+
+def test_dangerous_gcode_is_refused_before_a_byte_is_sent(tmp_path, capsys):
+    """The issue's file: a nozzle at 400 degrees, a bed at 200, a move out of
+    the build volume.  Nothing reaches the printer."""
+    f = tmp_path / "h.gcode"
+    f.write_text("M104 S400\nM140 S200\nG1 X500 Z300\n")
+    name = fresh_name()
+    assert main(["stream", str(f), "--port", sim_url(name)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"qr3d: error: {f}: line 1 (file line 1): M104 S400: nozzle target 400")
+    assert name not in REGISTRY                     # the port was never opened
+    for text, phrase in (("M140 S200", "bed target 200"), ("G28\nG1 X500 Z300", "X 500")):
+        f.write_text(text + "\n")
+        assert main(["stream", str(f), "--port", sim_url(fresh_name())]) == 2
+        assert phrase in capsys.readouterr().err
+
+
+def test_stream_checks_against_the_given_profile(tmp_path, capsys):
+    """--profile: another printer's limits (here a lower nozzle maximum)."""
+    assert main(["profiles", "show", "zortrax-m200-abs", "--set", "printer.max_nozzle_c=250",
+                 "--set", "material.nozzle_c=240"]) == 0
+    prof = tmp_path / "cool.toml"
+    prof.write_text(capsys.readouterr().out)
+    f = tmp_path / "warm.gcode"
+    f.write_text("M104 S260\n")
+    assert main(["stream", str(f), "--port", sim_url(fresh_name()), "--profile", str(prof)]) == 2
+    assert "above the printer's maximum 250" in capsys.readouterr().err
+    assert main(["stream", str(f), "--port", sim_url(fresh_name())]) == 0

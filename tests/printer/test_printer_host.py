@@ -11,7 +11,7 @@ from printer import (JobError, JobFailed, PortError, StreamError, StreamInterrup
 from printer.progress import Progress
 from printer.protocol_sim import REGISTRY
 from printer.sample import synthetic_job
-from support.sim import executed_texts, firmware, fresh_name, job_texts, sim_url
+from support.sim import executed_texts, firmware, fresh_name, job_log, job_texts, sim_url
 
 SHUTDOWN = ["M104 S0", "M140 S0", "M107", "M84"]
 
@@ -65,13 +65,19 @@ def test_fast_keeps_two_lines_in_flight(job, tmp_path, fast, window):
     assert _max_in_flight(log.read_text()) == window
 
 
-def test_resume_from_line(job, capsys):
+def test_resume_from_line(job, capsys, monkeypatch):
+    monkeypatch.setattr(host, "BOOT_WAIT", 0.3)   # the second run finds the board running: no banner
+    # A fresh board is a board that reset: a part is on the bed at line 50, so the host
+    # refuses unless told nothing moved, then rebuilds the state first (test_printer_resume).
     name = fresh_name()
     want = job_texts(job)
-    report = stream(job, sim_url(name), StreamOptions(resume_from_line=50, timeout=2.0), source="job.gcode")
-    ran = executed_texts(firmware(name))
-    assert ran[0] == want[49] and ran == want[49:]
-    assert report.lines_sent == len(want) - 49
+    with pytest.raises(JobError, match="--resume-from-line 50: the printer has reset"):
+        stream(job, sim_url(name), StreamOptions(resume_from_line=50, timeout=2.0), source="job.gcode")
+    assert executed_texts(firmware(name)) == []
+    report = stream(job, sim_url(name), StreamOptions(resume_from_line=50, timeout=2.0, z_unmoved=True),
+                    source="job.gcode")
+    assert job_log(firmware(name), {1: report.preamble}) == want[49:]
+    assert report.lines_sent == len(want) - 49 and report.resumed_from == 50 and report.board_reset
     assert f"qr3d: resuming at line 50 of {len(want)} (file line " in capsys.readouterr().err
 
 
@@ -128,8 +134,13 @@ def test_link_failure_is_job_failed(job):
     msg = str(e.value)
     assert msg.startswith("lost connection to the printer") and e.value.reason in msg
     m = re.search(r"last acknowledged line: (\d+) of \d+.*resume with --resume-from-line (\d+)", msg)
-    assert m and e.value.resume_from_line == int(m.group(2)) == int(m.group(1)) + 1
-    assert len(executed_texts(firmware(name))) == e.value.resume_from_line - 1
+    done = int(m.group(1))
+    assert m and e.value.resume_from_line == int(m.group(2)) and e.value.board_reset is None
+    # the advice counts the planner's moves as lost, in case the board resets
+    assert done - 14 <= e.value.resume_from_line <= done + 1
+    if e.value.resume_from_line <= done:
+        assert f"{e.value.resume_from_line}-{done} may not have run yet" in msg
+    assert len(executed_texts(firmware(name))) == done
 
 
 class _RaiseAt(Progress):
@@ -147,7 +158,7 @@ def test_unexpected_exception_is_job_failed(job, tmp_path, monkeypatch):
     with pytest.raises(JobFailed) as e:
         stream(job, sim_url(fresh_name()), StreamOptions(log=str(log), timeout=2.0))
     assert str(e.value).startswith("internal error (RuntimeError: boom); last acknowledged line: 50 of ")
-    assert e.value.resume_from_line == 51
+    assert 50 - 14 <= e.value.resume_from_line <= 51     # planner moves counted as lost
     assert "# internal error:\nTraceback" in log.read_text()     # the traceback goes to the log only
 
 
@@ -205,3 +216,44 @@ def test_open_errors_are_explained(code, text, expected):
     e = serial.SerialException(code, text) if code else serial.SerialException(text)
     msg = host.describe_open_error("/dev/ttyACM0", e)
     assert msg.startswith("cannot open /dev/ttyACM0: ") and expected in msg
+
+
+def _heating_job():
+    return ["M140 S60", "M104 S210", "M109 S210", "G28", "G1 X10 F3000", "G1 X20"]
+
+
+class _CtrlCWhileHeating(Progress):
+    """Ctrl-C while the firmware reports from inside the M109 wait."""
+    at = None
+
+    def on_temps(self, temps):
+        super().on_temps(temps)
+        cur, target = temps.get("T", (0, 0))
+        if target == 210 and cur < 150 and _CtrlCWhileHeating.at is None:
+            _CtrlCWhileHeating.at = time.monotonic()
+            raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("parser", [1, 0], ids=["emergency-parser", "no-emergency-parser"])
+def test_ctrl_c_during_a_heating_wait(monkeypatch, parser):
+    """Marlin reads no serial while M109 waits; M108 through EMERGENCY_PARSER ends the wait,
+    then M104 S0 / M140 S0 run.  Without it the host says plainly it got no confirmation."""
+    monkeypatch.setattr(host, "Progress", _CtrlCWhileHeating)
+    _CtrlCWhileHeating.at = None
+    name = fresh_name()
+    # speed 10: the wait would take ~8 s, more than the host waits for confirmation
+    with pytest.raises(StreamInterrupted) as e:
+        stream(_heating_job(), sim_url(name, speed=10, emergency_parser=parser), StreamOptions(timeout=2.0))
+    took = time.monotonic() - _CtrlCWhileHeating.at
+    fw = firmware(name)
+    ran = [x.text for x in fw.executed if x.known]
+    if parser:
+        assert e.value.heaters_confirmed and took < 1.0
+        assert ran[ran.index("M109 S210") + 1:] == ["M108", "M104 S0", "M140 S0", "M107", "M84"]
+        assert (fw.hotend.target, fw.bed.target) == (0, 0)
+    else:
+        assert not e.value.heaters_confirmed
+        msg = str(e.value)
+        assert msg.startswith("the printer did not confirm heaters off (it is in a heating wait (M109 S210)")
+        assert "EMERGENCY_PARSER" in msg and msg.count("; check it") == 1
+        assert "M104 S0" not in ran and fw.hotend.target == 210          # still waiting

@@ -1,4 +1,5 @@
 """The simulated Marlin behind sim:// answers as Marlin 2.1 does."""
+import re
 import threading
 import time
 
@@ -204,7 +205,8 @@ def test_progress_line_and_quiet_when_not_a_tty():
     p.on_line_done(1)
     assert buf.getvalue() == ""                          # quiet between log lines
     line = p.line(120)
-    assert "50.0%" in line and "2/4" in line and "layer 1/3" in line and "T:200/210 B:60/60" in line
+    # layers shown from 1: line 2 is in ;LAYER:1, the second layer
+    assert "50.0%" in line and "2/4" in line and "layer 2/3" in line and "T:200/210 B:60/60" in line
     assert "00:00:10 eta 00:00:10" in line
     now[0] += 25
     p.on_line_done(2)
@@ -214,3 +216,83 @@ def test_progress_line_and_quiet_when_not_a_tty():
     p.on_line_done(0)
     p.finish()
     assert tty.getvalue().startswith("\r[") and tty.getvalue().endswith("\n") and "\n" not in tty.getvalue()[:-1]
+
+
+def test_progress_shows_raft_layers_apart():
+    """Cura numbers a raft's layers -3..-1 and counts them in LAYER_COUNT."""
+    job = parse_job([";LAYER_COUNT:5", ";LAYER:-3", "G1 X1", ";LAYER:-2", "G1 X2", ";LAYER:-1", "G1 X3",
+                     ";LAYER:0", "G1 X4", ";LAYER:1", "G1 X5"])
+    p = Progress(job, 0, tty=False, clock=lambda: 0.0)
+    shown = []
+    for i in range(5):
+        p.on_line_done(i)
+        shown.append(re.search(r"(raft|layer) \d+/\d+", p.line(200)).group(0))
+    assert shown == ["raft 1/3", "raft 2/3", "raft 3/3", "layer 1/2", "layer 2/2"]
+
+
+def test_drop_keeps_the_board_running_and_reopening_reaches_it():
+    name = fresh_name("s")
+    s = serial.serial_for_url(sim_url(name, speed=1, drop_after=3), timeout=0.05)
+    try:
+        _read_until(s, b"SD init fail\n")
+        s.write(b"N0 M110 N0*125\n")
+        assert _lines(s) == ["ok"]
+        # two 0.5 s moves: the second one's ok is lost with the port, a third is queued
+        for i in (1, 2, 3):
+            s.write(frame(i, f"G1 X{10 * i} F1200").encode() + b"\n")
+            time.sleep(0.05)
+        out = _lines(s, 0.1)
+        assert out == ["ok"]
+        with pytest.raises(serial.SerialException):
+            s.write(b"M105\n")
+    finally:
+        s.close()
+    fw = s.firmware
+    s = serial.serial_for_url(sim_url(name), timeout=0.05)     # the same board again
+    try:
+        assert s.firmware is fw and fw.session == 1 and fw.resets == 0
+        s.write(b"N99999999 M105*-1\n")                          # where is its counter?
+        assert _lines(s, 0.3) == ["Error:Line Number is not Last Line Number+1, Last Line: 3",
+                                  "Resend: 4", "ok"]
+        assert [(e.n, e.session) for e in fw.executed] == [(0, 0), (1, 0), (2, 0), (3, 0)]
+    finally:
+        s.close()
+
+
+def test_reset_loses_the_planner_and_what_came_after_it():
+    s = _open(speed=1, reset_after=5, boot=0.05)
+    try:
+        s.write(b"N0 M110 N0*125\n")
+        assert _lines(s) == ["ok"]
+        s.write(frame(1, "M104 S200").encode() + b"\n")
+        time.sleep(0.05)
+        for i, cmd in enumerate(["G1 X5 F600", "M106 S255", "G1 X10 F600"], 2):
+            s.write(frame(i, cmd).encode() + b"\n")
+            time.sleep(0.05)
+        out = _read_until(s, b"SD init fail\n").decode("latin-1").splitlines()
+        assert out[:4] == ["ok", "ok", "ok", "ok"] and out[4].endswith("start")
+        fw = s.firmware
+        # the first move still ran (0.5 s of 1): it and everything after it are undone
+        assert [e.text for e in fw.executed] == ["M110 N0", "M104 S200"]
+        assert [e.text for e in fw.lost] == ["G1 X5 F600", "M106 S255", "G1 X10 F600"]
+        assert (fw.resets, fw.last_N, fw.hotend.target) == (1, 0, 0)
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("parser", [True, False])
+def test_emergency_parser_ends_a_heating_wait(parser):
+    s = _open(speed=20, emergency_parser=int(parser))
+    try:
+        s.write(b"M109 S200\n")
+        time.sleep(0.2)
+        s.write(b"M108\nM104 S0\n")
+        out = _read_until(s, b"ok\n", limit=0.5, count=3).decode().splitlines()
+        ran = [e.text for e in s.firmware.executed]
+        if parser:
+            assert out.count("ok") == 3 and ran == ["M109 S200", "M108", "M104 S0"]
+            assert s.firmware.hotend.temp < 150               # the wait ended long before 200
+        else:
+            assert "ok" not in out and ran == [] and s.firmware.hotend.target == 200
+    finally:
+        s.close()

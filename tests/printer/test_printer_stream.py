@@ -1,8 +1,10 @@
 """End-to-end streaming to the simulated Marlin: exactly once, in order, under faults."""
+import time
+
 import pytest
 
 from printer.link import Link, Listener
-from support.sim import executed_texts, firmware, fresh_name, job_texts, sim_url, stream
+from support.sim import executed_texts, firmware, fresh_name, job_texts, sim_url, slow_moves, stream
 
 
 class Temps(Listener):
@@ -145,3 +147,35 @@ def test_resume_numbering_starts_at_requested_line(job1500):
     link, _ = stream(sim_url(name), job1500, start=start - 1)
     assert executed_texts(firmware(name)) == job_texts(job1500)[start - 1:]
     assert link.last_done_line() == len(job_texts(job1500))
+
+
+@pytest.mark.parametrize("fast", [False, True], ids=["safe", "fast"])
+def test_a_lost_ok_costs_milliseconds_not_the_timeout(job1500, fast):
+    """Each lost ok used to cost the whole --timeout; now the host probes as soon as the
+    printer's silence is more than its queue explains."""
+    name = fresh_name()
+    t0 = time.monotonic()
+    link, stats = stream(sim_url(name, seed=8, drop_ok=0.01), job1500, fast=fast, timeout=2.0)
+    took = time.monotonic() - t0
+    fw = firmware(name)
+    lost = fw.stats["oks_dropped"]
+    assert executed_texts(fw) == job_texts(job1500)
+    assert lost >= 8 and stats.timeouts == 0
+    if not fast:    # fast mode: the next ok often covers a lost one (the window runs a line short)
+        assert stats.early >= lost // 2
+    assert took < 4.0, f"{lost} lost oks took {took:.1f} s (a timeout each would be {2 * lost} s)"
+
+
+def test_early_probes_with_a_full_planner_run_nothing_twice():
+    """Printer-bound: each ok waits for a move to end.  The deadline follows the moves the
+    planner holds; a probe that comes early anyway is refused by number, so nothing runs twice."""
+    lines = slow_moves(300)
+    name = fresh_name()
+    link, stats = stream(sim_url(name, seed=3, drop_ok=0.02), lines, timeout=2.0)
+    fw = firmware(name)
+    assert executed_texts(fw) == job_texts(lines)
+    ns = [e.n for e in fw.executed if e.known and not e.text.startswith("M110")]
+    assert None not in ns and ns == sorted(set(ns))
+    assert fw.stats["oks_dropped"] >= 2 and stats.early >= 1 and stats.timeouts == 0
+    # the planner is full: most oks wait for a move; the host does not take that for a loss
+    assert stats.late <= 0.05 * len(lines), stats
