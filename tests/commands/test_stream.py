@@ -179,7 +179,7 @@ def test_log_file_keeps_both_directions(tmp_path, capsys, stream_cmd):
 
 def test_every_flag_reaches_the_host(tmp_path, monkeypatch):
     """The flags become the host's StreamOptions (each option's effect on the
-    link is tested against the simulated firmware in tests/printer)."""
+    link is tested against the simulated firmware in tests/printer_host)."""
     import printer
     from printer import StreamOptions, StreamReport
     from printer.safety import MachineLimits
