@@ -275,6 +275,24 @@ def marlin_r_offset(start, target, r, clockwise):
     return dx - dy / length * e * h, dy + dx / length * e * h
 
 
+def judge_arc(pts, box, text: str, seen: dict) -> None:
+    """The check accepts the arc exactly when Marlin's path of it (pts) stays
+    inside the box; arcs within 1 um of an edge are not judged."""
+    lo = [min(p[a] for p in pts) for a in (0, 1)]
+    hi = [max(p[a] for p in pts) for a in (0, 1)]
+    inside = all(lo[a] > box[a][0] + 1e-3 and hi[a] < box[a][1] - 1e-3 for a in (0, 1))
+    outside = any(lo[a] < box[a][0] - 1e-3 or hi[a] > box[a][1] + 1e-3 for a in (0, 1))
+    if not (inside or outside):
+        return
+    try:
+        check(text)
+        got = True
+    except JobError:
+        got = False
+    assert got == inside, text
+    seen[inside] += 1
+
+
 def test_r_form_arc_extent_matches_marlins_path():
     rnd = random.Random(41)
     box = LIM.box()
@@ -284,20 +302,8 @@ def test_r_form_arc_extent_matches_marlins_path():
         r = float(f"{rnd.choice([-1, 1]) * rnd.uniform(0.3, 1.5) * math.dist((sx, sy), (tx, ty)) / 2:.4f}")
         cw = rnd.random() < 0.5
         pts = marlin_arc_path((sx, sy), (tx, ty), marlin_r_offset((sx, sy), (tx, ty), r, cw), cw)
-        lo = [min(p[a] for p in pts) for a in (0, 1)]
-        hi = [max(p[a] for p in pts) for a in (0, 1)]
-        inside = all(lo[a] > box[a][0] + 1e-3 and hi[a] < box[a][1] - 1e-3 for a in (0, 1))
-        outside = any(lo[a] < box[a][0] - 1e-3 or hi[a] > box[a][1] + 1e-3 for a in (0, 1))
-        if not (inside or outside):
-            continue
         text = f"{HOME}G1 X{sx} Y{sy}\nG{2 if cw else 3} X{tx} Y{ty} R{r}"
-        try:
-            check(text)
-            got = True
-        except JobError:
-            got = False
-        assert got == inside, text
-        seen[inside] += 1
+        judge_arc(pts, box, text, seen)
     assert seen[True] > 30 and seen[False] > 30
 
 
@@ -318,21 +324,9 @@ def test_arc_extent_matches_marlins_path():
         circles = 1 if rnd.random() < 0.1 else 0
         sx, sy, tx, ty, i, j = (float(f"{v:.4f}") for v in (sx, sy, tx, ty, i, j))  # as written
         pts = marlin_arc_path((sx, sy), (tx, ty), (i, j), cw, circles)
-        lo = [min(p[a] for p in pts) for a in (0, 1)]
-        hi = [max(p[a] for p in pts) for a in (0, 1)]
-        inside = all(lo[a] > box[a][0] + 1e-3 and hi[a] < box[a][1] - 1e-3 for a in (0, 1))
-        outside = any(lo[a] < box[a][0] - 1e-3 or hi[a] > box[a][1] + 1e-3 for a in (0, 1))
-        if not (inside or outside):
-            continue
         text = (f"{HOME}G1 X{sx:.4f} Y{sy:.4f}\nG{2 if cw else 3} X{tx:.4f} Y{ty:.4f} "
                 f"I{i:.4f} J{j:.4f}" + (" P1" if circles else ""))
-        try:
-            check(text)
-            got = True
-        except JobError:
-            got = False
-        assert got == inside, text
-        seen[inside] += 1
+        judge_arc(pts, box, text, seen)
     assert seen[True] > 50 and seen[False] > 50
 
 
