@@ -11,7 +11,9 @@ docs/step.md says why each piece is done as it is.
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import tempfile
 from collections.abc import Sequence
 from contextlib import contextmanager
@@ -146,6 +148,51 @@ def free_edges(shape) -> int:
 def is_closed(solid) -> bool:
     """Every shell of the solid is closed."""
     return all(BRep_Tool.IsClosed_s(s) for s in _iterate(solid, TopAbs_SHELL))
+
+
+def bounds(solid) -> tuple[np.ndarray, np.ndarray]:
+    """The solid's bounding box (lo, hi), tight on the exact faces (not the
+    control points'), in mm."""
+    shape = solid.solid if isinstance(solid, BrepSolid) else solid
+    box = Bnd_Box()
+    BRepBndLib.AddOptimal_s(shape, box, False, False)
+    return np.array(box.CornerMin().Coord()), np.array(box.CornerMax().Coord())
+
+
+def triangles(solid, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, triangles, face of each triangle): Open CASCADE's mesh of the
+    B-rep, chords within tol mm of the faces, triangles counter-clockwise
+    seen from outside.  Neighbouring faces share their edges' points, so the
+    caller welds coincident vertices into a closed mesh."""
+    from OCP.BRepMesh import BRepMesh_IncrementalMesh
+
+    part = BrepSolid.of(solid)
+    BRepMesh_IncrementalMesh(part.solid, float(tol), False, 0.35, False)
+    verts, tris, src, base = [], [], [], 0
+    for k, face in enumerate(part.faces):
+        loc = TopLoc_Location()
+        tri = BRep_Tool.Triangulation_s(face, loc)
+        if tri is None:
+            raise RuntimeError(f"Open CASCADE could not mesh face:{k}")
+        trsf = loc.Transformation()
+        nodes = np.array([tri.Node(i).Transformed(trsf).Coord() for i in range(1, tri.NbNodes() + 1)])
+        t = np.array([tri.Triangle(i).Get() for i in range(1, tri.NbTriangles() + 1)], np.int64) - 1
+        if face.Orientation() == TopAbs_REVERSED:
+            t = t[:, ::-1]
+        verts.append(nodes)
+        tris.append(t + base)
+        src.append(np.full(len(t), k))
+        base += len(nodes)
+    return np.concatenate(verts), np.concatenate(tris), np.concatenate(src)
+
+
+def face_index(solid, geom) -> int:
+    """The index of the face whose surface is the Geom surface `geom` itself."""
+    part = BrepSolid.of(solid)
+    for k, f in enumerate(part.faces):
+        if BRep_Tool.Surface_s(f, TopLoc_Location()) is geom:
+            return k
+    raise ValueError("no face of the solid lies on that surface")
 
 
 # ---------------------------------------------------------------- reading
@@ -437,8 +484,6 @@ def face_surface(face: TopoDS_Face, min_degree: int = 1) -> FaceSurface:
         g.SetUNotPeriodic()
     if g.IsVPeriodic():
         g.SetVNotPeriodic()
-    if min(g.UDegree(), g.VDegree()) < min_degree:
-        g.IncreaseDegree(max(g.UDegree(), min_degree), max(g.VDegree(), min_degree))
     ours = _our_bspline(g)
     # does the conversion keep the face surface's parameters?
     (a0, a1), (b0, b1) = ours.domain
@@ -450,6 +495,10 @@ def face_surface(face: TopoDS_Face, min_degree: int = 1) -> FaceSurface:
         ours = BSplineSurface(ours.degree, a0 + a1 - ours.knots_u[::-1], ours.knots_v,
                               ours.control_points[::-1],
                               None if ours.weights is None else ours.weights[::-1])
+    if min(ours.degree) < min_degree:
+        # our own elevation: OCCT 8's IncreaseDegree fails on the rational
+        # (circle) direction of a converted cylinder, cone or torus
+        ours = ours.elevated(min_degree, min_degree)
     return FaceSurface(face, ours, g, flipped, same, kind)
 
 
@@ -571,6 +620,26 @@ def rectangle_outline(u: tuple[float, float], v: tuple[float, float], n: int = 1
 
 # ---------------------------------------------------------------- replacing
 
+def check_code_fits(face: TopoDS_Face | FaceSurface, index: int, u: tuple[float, float],
+                    v: tuple[float, float], *, file: str | None = None) -> float:
+    """The clearance (mm) of the code's patch u x v (our parameters: the code
+    with its buffer and transient zones) inside face:index, sampled every
+    0.25 mm or so along its outline; a QR3DError at ``qr.at`` saying by how
+    much it does not fit."""
+    fs = face if isinstance(face, FaceSurface) else face_surface(face)
+    (ua, uf), (vg, vl) = u, v
+    corners = fs.surface.evaluate(np.clip([ua, uf, uf, ua], *fs.surface.domain[0]),
+                                  np.clip([vg, vg, vl, vl], *fs.surface.domain[1]))
+    side = np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1).max()
+    n = int(np.clip(np.ceil(side / 0.25), 16, 512))
+    clear = code_clearance(fs, rectangle_outline((ua, uf), (vg, vl), n))
+    if clear <= 0:
+        raise QR3DError(file, "qr.at", f"the code with its buffer and transient zones does not "
+                        f"fit in face:{index}: it crosses the face's boundary by {-clear:.3g} mm")
+    return clear
+
+
+
 def _check_patches(fs: FaceSurface, patches: Sequence[BSplineSurface], middle: int) -> None:
     """The embedding's patches: the others are the face's surface (split by
     knot insertion), the middle one meets it along its whole boundary."""
@@ -628,13 +697,7 @@ def replace_face_surface(solid: BrepSolid | TopoDS_Solid, index: int,
                                             rtol=0, atol=1e-12 * fs.surface.scale):
         raise ValueError(f"cuts {cuts} are not the middle patch's domain {mid.domain}")
     _check_patches(fs, patches, middle)
-    corners = mid.evaluate([ua, uf, uf, ua], [vg, vg, vl, vl])
-    side = np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1).max()
-    n = int(np.clip(np.ceil(side / 0.25), 16, 512))      # a point every 0.25 mm or so
-    clear = code_clearance(fs, rectangle_outline((ua, uf), (vg, vl), n))
-    if clear <= 0:
-        raise QR3DError(solid.file, "qr.at", f"the code's patch does not fit in face:{index}: it "
-                        f"crosses the face's boundary by {-clear:.3g} mm")
+    check_code_fits(fs, index, (ua, uf), (vg, vl), file=solid.file)
     B = BRep_Builder()
     g = fs.to_geom(mid)
     gu0, gu1, gv0, gv1 = g.Bounds()
@@ -679,6 +742,22 @@ def replace_face_surface(solid: BrepSolid | TopoDS_Solid, index: int,
     return result
 
 
+def with_grooved_face(solid: BrepSolid | TopoDS_Solid, index: int,
+                      surfaces: Sequence[BSplineSurface], *, middle: int = 2) -> tuple[BrepSolid, int]:
+    """replace_face_surface, and where the grooved face went: the rest of
+    the face keeps its index, the grooved face follows it (the shell is
+    rebuilt with the two in the old face's place)."""
+    part = BrepSolid.of(solid)
+    new = BrepSolid.of(replace_face_surface(part, index, surfaces, middle=middle), part.file,
+                       unit=part.unit, unit_mm=part.unit_mm)
+    k = index + 1
+    g = BRep_Tool.Surface_s(new.faces[k])
+    if not isinstance(g, Geom_BSplineSurface) or \
+            (g.NbUPoles(), g.NbVPoles()) != tuple(surfaces[middle].control_points.shape[:2]):
+        raise RuntimeError(f"the grooved face is not face:{k} of the new solid")
+    return new, k
+
+
 def _with_face_replaced(solid: TopoDS_Solid, old: TopoDS_Face, new: list) -> TopoDS_Solid:
     """A copy of the solid's shells with `old` (as the explorer gives it) replaced
     by the faces `new` (in the same, global, context); everything else shared."""
@@ -700,9 +779,12 @@ def _with_face_replaced(solid: TopoDS_Solid, old: TopoDS_Face, new: list) -> Top
 
 # ---------------------------------------------------------------- writing
 
-def step_bytes(solid, name: str = "part", schema: str = "AP214IS") -> bytes:
+def step_bytes(solid, name: str = "part", schema: str = "AP214IS",
+               record: dict | None = None) -> bytes:
     """The solid as a STEP file (mm, the given schema) in memory, so a
-    command can write it together with its other outputs, all or none."""
+    command can write it together with its other outputs, all or none.
+    record (JSON-able: an embedded code's `qr`) goes into the header's
+    FILE_DESCRIPTION, where other CAD tools ignore it (header_record)."""
     solid = solid.solid if isinstance(solid, BrepSolid) else solid
     STEPControl_Controller.Init_s()
     saved = {k: Interface_Static.CVal_s(k) for k in ("write.step.unit", "write.step.schema")}
@@ -718,16 +800,61 @@ def step_bytes(solid, name: str = "part", schema: str = "AP214IS") -> bytes:
             out = Path(tmp) / "part.step"
             if writer.Write(str(out)) != IFSelect_ReturnStatus.IFSelect_RetDone:
                 raise RuntimeError("Open CASCADE could not write the STEP file")
-            return out.read_bytes()
+            data = out.read_bytes()
+            return data if record is None else _with_description(data, record)
     finally:
         for k, v in saved.items():
             if v:
                 Interface_Static.SetCVal_s(k, v)
 
 
-def write_step(solid, path: str | os.PathLike, schema: str = "AP214IS") -> None:
+def write_step(solid, path: str | os.PathLike, schema: str = "AP214IS",
+               record: dict | None = None) -> None:
     """Write the solid as STEP (mm) to path atomically (qr3d_slice.atomic)."""
-    atomic_write(path, step_bytes(solid, Path(path).name, schema))
+    atomic_write(path, step_bytes(solid, Path(path).name, schema, record))
+
+
+# The header's FILE_DESCRIPTION carries what qr3d knows about the code
+# (ISO 10303-21 allows any list of strings there): a tag, then the record as
+# ASCII JSON in chunks (short strings for readers with line limits).
+RECORD_TAG = "qr3d-embedded/1"
+_DESCRIPTION = re.compile(rb"FILE_DESCRIPTION\s*\(\s*\((.*?)\)\s*,\s*'([^']*)'\s*\)\s*;", re.DOTALL)
+_P21_STRING = re.compile(r"'((?:[^']|'')*)'")
+
+
+def _p21(text: str) -> str:
+    return "'" + text.replace("\\", "\\\\").replace("'", "''") + "'"
+
+
+def _with_description(data: bytes, record: dict) -> bytes:
+    text = json.dumps(record, ensure_ascii=True, separators=(",", ":"), allow_nan=False)
+    chunks = [RECORD_TAG] + [text[i:i + 200] for i in range(0, len(text), 200)]
+    m = _DESCRIPTION.search(data)
+    if m is None:
+        raise RuntimeError("Open CASCADE wrote a STEP file without FILE_DESCRIPTION")
+    new = ("FILE_DESCRIPTION((" + ",\n  ".join(_p21(c) for c in chunks) + "),'2;1');").encode()
+    return data[:m.start()] + new + data[m.end():]
+
+
+def header_record(path: str | os.PathLike) -> dict | None:
+    """The record step_bytes put in a STEP file's header, or None."""
+    with open(path, "rb") as f:
+        head = f.read(1 << 20)
+    end = head.find(b"ENDSEC")
+    m = _DESCRIPTION.search(head, 0, end if end >= 0 else len(head))
+    if m is None:
+        return None
+    strings = [x.replace("''", "'").replace("\\\\", "\\")
+               for x in _P21_STRING.findall(m.group(1).decode("ascii", "replace"))]
+    if not strings or strings[0] != RECORD_TAG:
+        return None
+    try:
+        rec = json.loads("".join(strings[1:]))
+    except ValueError:
+        raise _step_fail(path, f"has a damaged {RECORD_TAG} record in its header") from None
+    if not isinstance(rec, dict):
+        raise _step_fail(path, f"has a damaged {RECORD_TAG} record in its header")
+    return rec
 
 
 # ---------------------------------------------------------------- slicing

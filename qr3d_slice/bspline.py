@@ -302,6 +302,19 @@ class BSplineSurface:
             pw = np.swapaxes(pwt, 0, 1)
         return BSplineSurface.from_homogeneous(self.degree, ku, kv, pw, self.rational)
 
+    def elevated(self, p: int, q: int) -> "BSplineSurface":
+        """The same surface at degrees (max(p, own), max(q, own)), exactly
+        (up to round-off): elevate_degree in each direction, homogeneous."""
+        pw, (ku, kv) = self.homogeneous, (self.knots_u, self.knots_v)
+        (p0, q0) = self.degree
+        p, q = max(p, p0), max(q, q0)
+        if p > p0:
+            ku, pw = elevate_degree(ku, p0, pw, p)
+        if q > q0:
+            kv, pwt = elevate_degree(kv, q0, np.swapaxes(pw, 0, 1), q)
+            pw = np.swapaxes(pwt, 0, 1)
+        return BSplineSurface.from_homogeneous((p, q), ku, kv, pw, self.rational)
+
     def split(self, u=(), v=()) -> list[list["BSplineSurface"]]:
         """Split at interior parameters: patches[i][j], i along u, j along v.
 
@@ -416,6 +429,29 @@ def basis_rows(surf: BSplineSurface, u, v, order: int = 0):
     for m in out:
         m.has_sorted_indices = True
     return out[0] if order == 0 else tuple(out)
+
+
+def elevate_degree(knots: np.ndarray, p: int, ctrl: np.ndarray, new_p: int):
+    """(knots, ctrl) of the same spline over its domain at degree new_p >= p:
+    every inner knot's multiplicity rises by new_p - p (the continuity stays),
+    the ends are clamped, and the
+    new control points solve the interpolation at the new Greville abscissae,
+    which is exact because the old spline lies in the new spline space
+    (Schoenberg-Whitney holds at Greville points).  ctrl: (n, ...)."""
+    a, b = knots[p], knots[len(knots) - p - 1]
+    br, mult = np.unique(knots, return_counts=True)
+    inner = (br > a) & (br < b)
+    # clamped at the domain's ends, whatever the old ends were (an unclamped
+    # net from a periodic surface): the same spline over the domain
+    new_knots = np.concatenate([np.full(new_p + 1, a), np.repeat(br[inner], mult[inner] + new_p - p),
+                                np.full(new_p + 1, b)])
+    g = greville(new_knots, new_p)
+    g[-1] = new_knots[-1]                       # inside the domain's last span
+    old = basis_matrix(knots, p, g)[0]
+    new = basis_matrix(new_knots, new_p, g)[0]
+    flat = ctrl.reshape(ctrl.shape[0], -1)
+    out = np.linalg.solve(new, old @ flat)
+    return new_knots, out.reshape((new.shape[1],) + ctrl.shape[1:])
 
 
 def knot_breaks(knots: np.ndarray, p: int) -> np.ndarray:

@@ -80,6 +80,23 @@ class Closed:
     kind: str = "closed"
 
 
+@dataclass(frozen=True, eq=False)
+class StepSolid:
+    """The solid of a STEP file (the part file's `step`): an Open CASCADE
+    B-rep (brep.BrepSolid).  The part's one surface is the code's face as an
+    exact B-spline, named ``face:N``; the other faces stay in the B-rep.
+
+    ``grooved`` is the face that carries an embedded code's grooves: the
+    slicer cuts that face itself (brep.section_rings leaves it out), as
+    Open CASCADE's plane intersector is slow and misses pieces on it."""
+
+    file: str                      # `step` as written, or the file qr3d will write
+    brep: Any                      # brep.BrepSolid
+    face: int | None = None        # the code's face (face:N), None without a code
+    grooved: int | None = None     # the face with the grooves, once embedded
+    kind: str = "step"
+
+
 def _as_patches(s) -> tuple[BSplineSurface, ...]:
     if isinstance(s, BSplineSurface):
         return (s,)
@@ -249,7 +266,7 @@ class Part:
     name: str
     units: str
     surfaces: dict[str, Surface]
-    solid: Slab | Closed
+    solid: Slab | Closed | StepSolid
     qr: QRSpec | None
     profile: Profile                      # resolved: profile file, overrides, then --set
     overrides: dict                       # the part file's `overrides`
@@ -269,8 +286,15 @@ class Part:
         """The part file's name for messages ('-' for stdin)."""
         return self.source or (str(self.path) if self.path else None)
 
+    @property
+    def is_step(self) -> bool:
+        return isinstance(self.solid, StepSolid)
+
     def solid_spec(self) -> SolidSpec:
-        """The solid its surfaces make."""
+        """The solid its surfaces make (a STEP part's solid is its B-rep:
+        see StepSolid)."""
+        if self.is_step:
+            raise TypeError("a STEP part's solid is its B-rep, not a SolidSpec")
         if isinstance(self.solid, Slab):
             return SolidSpec.slab(self.surfaces[self.solid.surface], self.solid.base_z,
                                   label=f"surfaces.{self.solid.surface}", file=self.file)

@@ -26,7 +26,17 @@ from . import qrcode
 from .bspline import BSplineSurface
 from .errors import QR3DError, json_path
 from .jsonio import dumps_pretty, load_json_file, type_name
-from .model import (Closed, CompositeSurface, EmbeddedCode, Part, QRAt, QRSpec, Slab, Surface)
+from .model import (
+    Closed,
+    CompositeSurface,
+    EmbeddedCode,
+    Part,
+    QRAt,
+    QRSpec,
+    Slab,
+    StepSolid,
+    Surface,
+)
 from .part_checks import check_part
 from .profile import load_profile, overrides_with_sets
 
@@ -365,9 +375,86 @@ def _read_qr(r: _Reader, v: Any, surfaces: dict[str, Surface], solid: Slab | Clo
                   center_uv=center_uv, center_patch=center_patch)
 
 
+# ---------------------------------------------------------------- STEP geometry
+
+FACE_RE = re.compile(r"face:(0|[1-9][0-9]{0,6})")
+
+
+def _read_step(r: _Reader, doc: dict, base_dir: Path | None):
+    """(surfaces, StepSolid, qr document) of a part whose geometry is a STEP
+    file: the code's face (qr.surface "face:N", else the face nearest
+    qr.at.point) as its one surface, an exact bicubic or higher."""
+    from . import brep
+
+    ref = r.string(doc["step"], ("step",))
+    if not ref:
+        raise r.fail(("step",), "must be the path of a STEP file")
+    path = Path(ref) if Path(ref).is_absolute() else (base_dir or Path.cwd()) / ref
+    if not path.is_file():
+        raise r.fail(("step",), f"no such file: {path}")
+    solid = brep.read_step(path)
+    qv = doc.get("qr")
+    if qv is None:
+        return {}, StepSolid(ref, solid), None
+    if not isinstance(qv, dict):
+        raise r.fail(("qr",), f"must be an object, not {type_name(qv)}")
+    n = len(solid.faces)
+    embedded = qv.get("embedded") is not None
+    at = qv.get("at")
+    if "surface" in qv:
+        name = r.string(qv["surface"], ("qr", "surface"))
+        m = FACE_RE.fullmatch(name)
+        if m is None:
+            raise r.fail(("qr", "surface"), f"must be \"face:N\" on a STEP part (N from 0 to "
+                         f"{n - 1}), not {name!r}")
+        face = int(m.group(1))
+        if face >= n:
+            raise r.fail(("qr", "surface"), f"no face {face}: the solid has {n} faces "
+                         f"(face:0 to face:{n - 1})")
+    elif isinstance(at, dict) and "uv" in at:
+        raise r.fail(("qr", "surface"), "is required with qr.at.uv (parameters name a point on "
+                     "one face)")
+    elif isinstance(at, dict) and isinstance(at.get("point"), list) and len(at["point"]) == 3:
+        point = [r.number(x, ("qr", "at", "point", k)) for k, x in enumerate(at["point"])]
+        try:
+            face = brep.face_nearest(solid, point)[0]
+        except QR3DError as e:
+            raise QR3DError(r.file, e.path, e.message) from None
+    else:
+        raise r.fail(("qr", "at"), "must be {\"point\": [x, y, z]}, or {\"uv\": [u, v]} with "
+                     "qr.surface")
+    # an embedded code's face is the grooved patch itself (qr3d wrote it bicubic)
+    surf = brep.face_bspline(solid.faces[face], min_degree=3)
+    key = f"face:{face}"
+    return ({key: surf}, StepSolid(ref, solid, face, face if embedded else None),
+            dict(qv, surface=key))
+
+
+def step_document(path: str, *, qr: dict | None, profile: str) -> dict:
+    """The part document a bare STEP file stands for (part-format.md: `step`
+    set to it, `name` its file name without extension, the given profile,
+    `qr` from the command's options; else the code qr3d recorded in it)."""
+    from .brep import header_record
+    p = Path(path)
+    name = re.sub(r"[^A-Za-z0-9._-]", "_", p.stem).lstrip("._-")[:64] or "part"
+    try:
+        recorded = header_record(p)
+    except OSError:
+        recorded = None    # read_step says what is wrong with the file
+    if qr is not None and recorded is not None:
+        raise QR3DError(path, "qr", "the file carries an embedded code already (qr3d's record "
+                        "in its header): the code options cannot change it")
+    qr = qr if qr is not None else recorded
+    doc = {"format": FORMAT, "name": name, "units": "mm", "step": p.name, "profile": profile}
+    if qr is not None:
+        doc["qr"] = qr
+    return doc
+
+
 # ---------------------------------------------------------------- entry points
 
 TOP_REQUIRED = ("format", "name", "units", "surfaces", "solid", "profile")
+STEP_REQUIRED = ("format", "name", "units", "step", "profile")
 TOP_OPTIONAL = ("qr", "overrides")
 
 
@@ -383,10 +470,17 @@ def part_from_dict(doc: dict, *, file: str = "<part>", base_dir: Path | None = N
         raise r.fail(("format",), f"required field is missing (expected \"{FORMAT}\")")
     if doc["format"] != FORMAT:
         raise r.fail(("format",), f"must be \"{FORMAT}\", not {doc['format']!r}")
-    r.obj(doc, (), TOP_REQUIRED, TOP_OPTIONAL)
+    is_step = "step" in doc
+    if is_step and ("surfaces" in doc or "solid" in doc):
+        raise r.fail(("surfaces" if "surfaces" in doc else "solid",),
+                     "a part with a `step` file takes its geometry from it: no surfaces or solid")
+    r.obj(doc, (), STEP_REQUIRED if is_step else TOP_REQUIRED, TOP_OPTIONAL)
     name = r.name(doc["name"], ("name",), "name")
     if doc["units"] != "mm":
         raise r.fail(("units",), f"must be \"mm\" (the only unit), not {doc['units']!r}")
+    if is_step:
+        return _finish(r, doc, *_read_step(r, doc, base_dir), [], file=file, base_dir=base_dir,
+                       sets=sets, path=path, geometry=geometry, name=name)
 
     sv = doc["surfaces"]
     if not isinstance(sv, dict):
@@ -406,9 +500,16 @@ def part_from_dict(doc: dict, *, file: str = "<part>", base_dir: Path | None = N
             warnings.append(f"{file}: surfaces.{unused[0]}: not used: a slab is made of its one"
                             f" surface {solid.surface!r}" + (f" ({len(unused)} unused)" if len(unused) > 1 else ""))
 
+    return _finish(r, doc, surfaces, solid, doc.get("qr"), warnings, file=file, base_dir=base_dir,
+                   sets=sets, path=path, geometry=geometry, name=name)
+
+
+def _finish(r: _Reader, doc: dict, surfaces: dict, solid, qv, warnings: list, *, file, base_dir,
+            sets, path, geometry, name) -> Part:
+    """The qr, the profile and the Part, whatever the geometry came from."""
     qr = None
-    if doc.get("qr") is not None:
-        qr = _read_qr(r, doc["qr"], surfaces, solid)
+    if qv is not None:
+        qr = _read_qr(r, qv, surfaces, solid)
 
     prof_ref = r.string(doc["profile"], ("profile",))
     if not prof_ref:
@@ -458,12 +559,13 @@ def part_to_dict(part: Part) -> dict:
         "format": FORMAT,
         "name": part.name,
         "units": "mm",
-        "surfaces": {k: surface_to_dict(s) for k, s in part.surfaces.items()},
     }
-    if isinstance(part.solid, Slab):
-        doc["solid"] = {"kind": "slab", "surface": part.solid.surface, "base_z": part.solid.base_z}
+    if part.is_step:                    # the STEP file beside the part file holds the geometry
+        doc["step"] = part.solid.file
     else:
-        doc["solid"] = {"kind": "closed"}
+        doc["surfaces"] = {k: surface_to_dict(s) for k, s in part.surfaces.items()}
+        doc["solid"] = ({"kind": "slab", "surface": part.solid.surface, "base_z": part.solid.base_z}
+                        if isinstance(part.solid, Slab) else {"kind": "closed"})
     if part.qr is not None:
         q = part.qr
         at = {"uv": list(q.at.uv)} if q.at.uv is not None else {"point": list(q.at.point)}
@@ -505,6 +607,45 @@ def _plain(v: Any) -> Any:
     if isinstance(v, tuple):
         return [_plain(x) for x in v]
     return v
+
+
+def qr_record(part: Part) -> dict:
+    """The `qr` of an embedded STEP part as qr3d records it in the STEP file's
+    header (brep.header_record): the code travels with the solid."""
+    return part_to_dict(part)["qr"]
+
+
+def is_step_path(path: str) -> bool:
+    return str(path).lower().endswith((".step", ".stp"))
+
+
+def step_beside(output: str) -> str | None:
+    """The STEP file a STEP part's part file `output` refers to (None when
+    the output is the STEP file itself)."""
+    return None if is_step_path(output) else str(Path(output).with_suffix(".step"))
+
+
+def part_outputs(part: Part, output: str) -> list[tuple[str, str | bytes]]:
+    """(path, contents) of writing the part to `output`: its part file; for a
+    STEP part, -o X.step is the solid as STEP with the code recorded in the
+    header, and -o X.json that part file and X.step beside it (the geometry)."""
+    if not part.is_step:
+        if is_step_path(output):
+            raise QR3DError(output, None, "a part made of B-spline surfaces is written as a part "
+                            "file (.json); STEP out is for parts that came in as STEP")
+        return [(output, part_text(part))]
+    from .brep import step_bytes
+    if output == "-":
+        raise QR3DError("-", None, "a STEP part is written to files (-o X.step, or -o X.json "
+                        "with X.step beside it), not to stdout")
+    beside = step_beside(output)
+    if beside is None:
+        record = None if part.qr is None else qr_record(part)
+        return [(output, step_bytes(part.solid.brep, Path(output).stem, record=record))]
+    part = dataclasses.replace(part, solid=dataclasses.replace(part.solid, file=Path(beside).name))
+    record = None if part.qr is None else qr_record(part)
+    return [(output, part_text(part)),
+            (beside, step_bytes(part.solid.brep, Path(beside).stem, record=record))]
 
 
 def part_text(part: Part) -> str:

@@ -40,7 +40,11 @@ def embed_code(part: Part, progress: Progress = _quiet, *, until_readable: bool 
     if until_readable:
         from .check.decode import embedding_reads
         accept = embedding_reads
-    return embed(part, progress=lambda s: progress(f"embed: {s}"), accept=accept)
+    from .errors import QR3DError
+    try:
+        return embed(part, progress=lambda s: progress(f"embed: {s}"), accept=accept)
+    except QR3DError as e:          # the code does not fit: say in which part
+        raise e.located(part.file) from None
 
 
 def embedded(part: Part, progress: Progress = _quiet, *, until_readable: bool = False) -> Part:
@@ -51,10 +55,11 @@ def embedded(part: Part, progress: Progress = _quiet, *, until_readable: bool = 
     return embed_code(part, progress, until_readable=until_readable).part
 
 
-def checked_solid(spec, tol: float, progress: Progress = _quiet):
-    """The solid of a SolidSpec as a watertight mesh that manifold3d accepts."""
-    from .solid import build_solid
-    solid = build_solid(spec, tol)
+def checked_solid(part: Part, tol: float, progress: Progress = _quiet):
+    """The part's solid as a watertight mesh that manifold3d accepts: its
+    surfaces tessellated, or its STEP B-rep meshed by Open CASCADE."""
+    from .solid import brep_solid, build_solid
+    solid = brep_solid(part.solid, tol) if part.is_step else build_solid(part.solid_spec(), tol)
     progress(f"solid: {len(solid.mesh.faces)} triangles, volume {solid.volume:.0f} mm^3, valid")
     return solid
 
@@ -86,13 +91,21 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
 
     part = embedded(part, progress, until_readable=until_readable)
     lap("embed")
-    # The mesh only validates the solid and bounds it: the layers come from
-    # the surfaces themselves, so a coarse tolerance does.
-    spec = part.solid_spec()
-    lo, hi = checked_solid(spec, VALIDATE_TOL_MM, progress).bbox
-    lap("solid")
     profile = part.profile
-    layers = slice_solid(spec, profile, (float(lo[2]), float(hi[2])))
+    if part.is_step:
+        # Open CASCADE checked the B-rep when it was read and when the code
+        # went in; its exact faces bound it
+        from .brep import bounds
+        from .slicer.brep_slicing import slice_brep
+        lo, hi = bounds(part.solid.brep)
+        lap("solid")
+        layers = slice_brep(part, profile, (float(lo[2]), float(hi[2])))
+    else:
+        # The mesh only validates the solid and bounds it: the layers come from
+        # the surfaces themselves, so a coarse tolerance does.
+        lo, hi = checked_solid(part, VALIDATE_TOL_MM, progress).bbox
+        lap("solid")
+        layers = slice_solid(part.solid_spec(), profile, (float(lo[2]), float(hi[2])))
     progress(f"slice: {len(layers)} layers of {profile.process.layer_height_mm:g} mm")
     lap("slice")
     plan = build_toolpaths(layers, profile)

@@ -57,7 +57,7 @@ class TriMesh:
 
 @dataclass(frozen=True, eq=False)
 class Solid:
-    spec: SolidSpec
+    spec: SolidSpec | None     # None for a STEP part's B-rep
     mesh: TriMesh
     manifold: object        # manifold3d.Manifold
     volume: float           # mm^3 (manifold3d's, of the float32 vertices)
@@ -109,7 +109,6 @@ def build_solid(spec: SolidSpec, tol: float = DEFAULT_TOL_MM) -> Solid:
     Raises QR3DError naming the defect and where it is when the surfaces do
     not make a closed, outward-oriented 2-manifold.
     """
-    import manifold3d
 
     if not tol > 0:
         raise ValueError("tol must be > 0")
@@ -226,14 +225,7 @@ def build_solid(spec: SolidSpec, tol: float = DEFAULT_TOL_MM) -> Solid:
     vertices = vertices[used]
     F = remap[F]
 
-    mesh = manifold3d.Mesh(vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
-                           tri_verts=np.ascontiguousarray(F, dtype=np.uint32))
-    try:
-        man = manifold3d.Manifold(mesh)
-        status = man.status()
-        problem = None if status == manifold3d.Error.NoError else f"status {status.name}"
-    except Exception as exc:  # ManifoldError
-        man, problem = None, str(exc)
+    man, problem = _manifold(vertices, F)
     if problem is not None:
         # say where: an open or doubled mesh edge, and the patch it belongs to
         _check_closed_mesh(spec, vertices, F, src)
@@ -245,6 +237,45 @@ def build_solid(spec: SolidSpec, tol: float = DEFAULT_TOL_MM) -> Solid:
                         f"the solid's signed volume is {volume:.4g} mm^3: r_u x r_v points into"
                         " the solid (reverse u or v of the surfaces)")
     return Solid(spec, TriMesh(vertices, F), man, volume,
+                 (vertices.min(axis=0), vertices.max(axis=0)), tol)
+
+
+def _manifold(vertices: np.ndarray, F: np.ndarray):
+    """(manifold3d.Manifold, None) or (None, what manifold3d says is wrong)."""
+    import manifold3d
+    mesh = manifold3d.Mesh(vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
+                           tri_verts=np.ascontiguousarray(F, dtype=np.uint32))
+    try:
+        man = manifold3d.Manifold(mesh)
+        status = man.status()
+        return man, None if status == manifold3d.Error.NoError else f"status {status.name}"
+    except Exception as exc:  # ManifoldError
+        return None, str(exc)
+
+
+def brep_solid(step, tol: float = DEFAULT_TOL_MM) -> Solid:
+    """The solid of a STEP part (model.StepSolid) as a watertight mesh
+    within tol of its faces (Open CASCADE's mesher), validated by manifold3d
+    as a surface solid's is."""
+    from .brep import triangles
+
+    vertices, F, src = triangles(step.brep, tol)
+    label = _weld(vertices, min(1e-6, 0.01 * tol))      # faces share their edges' points
+    first = np.full(label.max() + 1, -1)
+    first[label[::-1]] = np.arange(len(label))[::-1]
+    keep = np.unique(first[label])
+    remap = np.searchsorted(keep, first[label])
+    vertices, F = vertices[keep], remap[F]
+    ok = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])
+    F, src = F[ok], src[ok]
+    man, problem = _manifold(vertices, F)
+    if problem is not None:
+        raise QR3DError(step.file, "step", f"the meshed solid is not a closed 2-manifold "
+                        f"(manifold3d: {problem})")
+    volume = float(man.volume())
+    if not volume > 0:
+        raise QR3DError(step.file, "step", f"the meshed solid's volume is {volume:.4g} mm^3")
+    return Solid(None, TriMesh(vertices, F), man, volume,
                  (vertices.min(axis=0), vertices.max(axis=0)), tol)
 
 

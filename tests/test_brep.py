@@ -10,7 +10,6 @@ import re
 
 import numpy as np
 import pytest
-from numpy.polynomial.legendre import leggauss
 from OCP.BRep import BRep_Tool
 from OCP.BRepClass3d import BRepClass3d_SolidClassifier
 from OCP.GeomAPI import GeomAPI_ProjectPointOnSurf
@@ -20,6 +19,7 @@ from OCP.TopExp import TopExp_Explorer
 from OCP.TopLoc import TopLoc_Location
 from OCP.TopoDS import TopoDS
 from support import step_parts as sp
+from support.step_parts import enclosed
 
 from qr3d_slice import brep
 from qr3d_slice.bspline import BSplineSurface, greville
@@ -272,22 +272,6 @@ def five_patches(s: BSplineSurface, fr=(0.3, 0.6, 0.35, 0.65), depth=0.5):
     pts = ref.control_points.copy()
     pts[inner] -= depth * n[inner]
     return [left, bottom, ref.with_control_points(pts), top, right], ref, ((ua, uf), (vg, vl))
-
-
-def enclosed(s: BSplineSurface) -> float:
-    """(1/3) of the integral of r . (r_u x r_v) over s (Gauss per knot span):
-    the patch's share of the volume of a closed surface it is part of."""
-    x, w = leggauss(8)
-
-    def nodes(knots, p):
-        br = np.unique(knots[p:len(knots) - p])
-        a, b = br[:-1, None], br[1:, None]
-        return ((a + b) / 2 + (b - a) / 2 * x).ravel(), ((b - a) / 2 * w).ravel()
-
-    (uu, wu), (vv, wv) = nodes(s.knots_u, s.degree[0]), nodes(s.knots_v, s.degree[1])
-    d = s.grid_derivatives(uu, vv, 1)
-    f = np.einsum("ijk,ijk->ij", d[:, :, 0, 0], np.cross(d[:, :, 1, 0], d[:, :, 0, 1]))
-    return float((wu[:, None] * wv[None, :] * f).sum() / 3)
 
 
 CASES = {   # part, the face to groove

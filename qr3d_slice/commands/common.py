@@ -26,24 +26,100 @@ def add_set_argument(p: argparse.ArgumentParser) -> None:
 
 
 def add_part_arguments(p: argparse.ArgumentParser) -> None:
-    """The part file positional and --set, as every part command takes them."""
-    p.add_argument("part", help="the part file (qr3d-part/1 JSON; '-' reads stdin)")
+    """The part file positional, --set and the bare-STEP options, as every
+    part command takes them."""
+    p.add_argument("part", help="the part file (qr3d-part/1 JSON; '-' reads stdin), or a STEP "
+                                "file (.step/.stp) with the code given by the options below")
     add_set_argument(p)
+    g = p.add_argument_group("a bare STEP file (part-format.md, \"STEP geometry\")")
+    g.add_argument("--data", help="the code's data (qr.data)")
+    g.add_argument("--at", metavar="X,Y,Z", type=_numbers,
+                   help="the code's centre: a point within 1 mm of a face (qr.at.point), or U,V "
+                        "on the face --surface names (qr.at.uv)")
+    g.add_argument("--surface", metavar="face:N", help="the face for the code (default: the "
+                                                       "face nearest --at)")
+    g.add_argument("--module-mm", type=positive_float("a module size in mm"),
+                   help="the module size l_m (default alpha x the printer's resolution)")
+    g.add_argument("--ecc", choices=("L", "M", "Q", "H"), help="error correction (default M)")
+    g.add_argument("--rotate-deg", type=finite_float("an angle in degrees", 1e6),
+                   help="the code's rotation about its axis (default 0)")
+    g.add_argument("--ob-lim", type=_ob_lim, help="the obscurance limit Ob_lim (default 0.15)")
+    g.add_argument("--profile", help=f"the printer profile (default {DEFAULT_PROFILE})")
+
+
+DEFAULT_PROFILE = "zortrax-m200-abs"
+STEP_SUFFIXES = (".step", ".stp")
+# option -> the qr field it sets, for a bare STEP file
+_QR_OPTIONS = {"data": "data", "surface": "surface", "module_mm": "module_mm", "ecc": "ecc",
+               "rotate_deg": "rotate_deg", "ob_lim": "ob_lim"}
+
+
+def _numbers(text: str) -> tuple[float, ...]:
+    parts = text.split(",")
+    try:
+        nums = tuple(float(x) for x in parts)
+    except ValueError:
+        nums = ()
+    if len(nums) not in (2, 3) or not all(math.isfinite(x) and abs(x) < 1e5 for x in nums):
+        raise argparse.ArgumentTypeError(f"must be X,Y,Z (mm) or U,V: finite numbers, not {text!r}")
+    return nums
+
+
+def _ob_lim(text: str) -> float:
+    x = _number(text, float, "a number in (0, 1)")
+    if not 0 < x < 1:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1), not {text!r}")
+    return x
+
+
+def is_step(path: str) -> bool:
+    return path.lower().endswith(STEP_SUFFIXES)
+
+
+def _options_qr(args: argparse.Namespace) -> dict | None:
+    """The `qr` the bare-STEP options give (None: no --data)."""
+    given = [opt for opt in (*_QR_OPTIONS, "at") if getattr(args, opt, None) is not None]
+    if not given:
+        return None
+    flag = "--" + given[0].replace("_", "-")
+    if args.data is None:
+        raise QR3DError(args.part, None, f"{flag} needs --data (the code's data)")
+    if args.at is None:
+        raise QR3DError(args.part, None, "--data needs --at X,Y,Z (the code's centre)")
+    qr = {field: getattr(args, opt) for opt, field in _QR_OPTIONS.items()
+          if getattr(args, opt) is not None}
+    qr["at"] = {"point" if len(args.at) == 3 else "uv": list(args.at)}
+    return qr
+
+
+def load_part(args: argparse.Namespace, *, geometry: bool = True):
+    """Read args.part with args.sets, printing the reader's warnings.  A bare
+    STEP file stands for a part file with that geometry (partfile.step_document)."""
+    from pathlib import Path
+
+    from ..partfile import part_from_dict, read_part, step_document
+    if is_step(args.part):
+        qr = _options_qr(args)
+        doc = step_document(args.part, qr=qr, profile=args.profile or DEFAULT_PROFILE)
+        p = Path(args.part)
+        part = part_from_dict(doc, file=args.part, base_dir=p.resolve().parent, sets=args.sets,
+                              path=p, geometry=geometry)
+    else:
+        extra = [opt for opt in (*_QR_OPTIONS, "at", "profile") if getattr(args, opt, None) is not None]
+        if extra:
+            flag = "--" + extra[0].replace("_", "-")
+            raise QR3DError(args.part, None, f"{flag} applies to a bare STEP file; a part file "
+                            f"says it in its own fields (qr, profile)")
+        part = read_part(args.part, sets=args.sets, geometry=geometry)
+    for w in part.warnings:
+        warn(w)
+    return part
 
 
 def add_until_readable(p: argparse.ArgumentParser) -> None:
     p.add_argument("--until-readable", action="store_true",
                    help="keep offsetting (global, then local, within qr.max_offsets) until "
                         "the rendered code decodes, instead of trusting ob_lim alone")
-
-
-def load_part(args: argparse.Namespace, *, geometry: bool = True):
-    """Read args.part with args.sets, printing the reader's warnings."""
-    from ..partfile import read_part
-    part = read_part(args.part, sets=args.sets, geometry=geometry)
-    for w in part.warnings:
-        warn(w)
-    return part
 
 
 # ---------------------------------------------------------------- numbers

@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
     fmt = export_format(args.output)          # a bad name fails before any work
     check_outputs([args.output])
     part = embedded(load_part(args), progress)
-    solid = checked_solid(part.solid_spec(), args.tol or DEFAULT_TOL_MM)
+    solid = checked_solid(part, args.tol or DEFAULT_TOL_MM)
     export_solid(solid, args.output, fmt)
     progress(f"wrote {args.output}: {len(solid.mesh.faces)} triangles")
     return 0

@@ -32,15 +32,25 @@ def run(args: argparse.Namespace) -> int:
                 out.append(f"    patches[{k}]: {_describe_patch(p)}")
         else:
             out.append(f"  {name}: {_describe_patch(s)}")
-    if isinstance(part.solid, Slab):
-        out.append(f"solid: slab under surface {part.solid.surface!r} down to base_z ="
-                   f" {part.solid.base_z:g} mm")
+    if part.is_step:
+        from ..brep import bounds
+        st = part.solid
+        unit = "" if st.brep.unit_mm == 1.0 else f", converted from {st.brep.unit} (x {st.brep.unit_mm:g})"
+        out.append(f"solid: STEP {st.file}: one closed solid of {len(st.brep.faces)} faces{unit}"
+                   + ("" if st.grooved is None else f"; face:{st.grooved} carries the grooves"))
+        lo, hi = bounds(st.brep)
+        what = "bounding box"
     else:
-        out.append(f"solid: closed shell of {len(part.surfaces)} surface(s)")
-    pts = np.concatenate([p.control_points.reshape(-1, 3)
-                          for s in part.surfaces.values() for p in surface_patches(s)])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    out.append("bounding box of control points: " + ", ".join(
+        if isinstance(part.solid, Slab):
+            out.append(f"solid: slab under surface {part.solid.surface!r} down to base_z ="
+                       f" {part.solid.base_z:g} mm")
+        else:
+            out.append(f"solid: closed shell of {len(part.surfaces)} surface(s)")
+        pts = np.concatenate([p.control_points.reshape(-1, 3)
+                              for s in part.surfaces.values() for p in surface_patches(s)])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        what = "bounding box of control points"
+    out.append(f"{what}: " + ", ".join(
         f"{a} {lo[k]:.4g} .. {hi[k]:.4g}" for k, a in enumerate("xyz")) +
         f" mm (size {' x '.join(f'{x:.4g}' for x in hi - lo)})")
     warnings: list[str] = []

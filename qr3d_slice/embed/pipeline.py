@@ -19,7 +19,7 @@ import numpy as np
 from .. import __version__
 from ..bspline import BSplineSurface
 from ..errors import QR3DError
-from ..model import CompositeSurface, EmbeddedCode, Part, Slab
+from ..model import CompositeSurface, EmbeddedCode, Part, Slab, StepSolid
 from ..projection import closest_point
 from ..qrcode import qr_matrix
 from .frame import QRFrame, build_frame
@@ -100,6 +100,10 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     if ck.quiet_mm < QUIET_ZONE_MODULES * lm:
         warnings.append(f"only {ck.quiet_mm / lm:.1f} modules of surface surround the code "
                         f"(a quiet zone of {QUIET_ZONE_MODULES} is recommended)")
+    if isinstance(part.solid, StepSolid):     # before the work: the zones must fit in the face
+        from ..brep import check_code_fits
+        check_code_fits(part.solid.brep.faces[part.solid.face], part.solid.face, ck.u_span,
+                        ck.v_span, file=part.file)
     say(f"knots: {len(ck.u)} x {len(ck.v)} code lines, transient zone of {N_TZ} intervals"
         + (" (re-netted around the pole)" if frame.pole else ""))
     if not frame.pole:
@@ -142,4 +146,13 @@ def embedded_part(part: Part, emb: Embedding) -> Part:
     surfaces = dict(part.surfaces)
     surfaces[part.qr.surface] = CompositeSurface(tuple(emb.patches))
     qr = dataclasses.replace(part.qr, embedded=record, center_uv=emb.uv0, center_patch=CODE_PATCH)
-    return dataclasses.replace(part, surfaces=surfaces, qr=qr)
+    solid = part.solid
+    if isinstance(solid, StepSolid):
+        # the grooved patch goes back into the B-rep under the face's trims; it
+        # becomes a face of its own, which the code's surface is now named after
+        from ..brep import with_grooved_face
+        brep, k = with_grooved_face(solid.brep, solid.face, emb.patches, middle=CODE_PATCH)
+        solid = dataclasses.replace(solid, brep=brep, face=k, grooved=k)
+        surfaces = {f"face:{k}": surfaces.pop(part.qr.surface)}
+        qr = dataclasses.replace(qr, surface=f"face:{k}")
+    return dataclasses.replace(part, surfaces=surfaces, qr=qr, solid=solid)

@@ -22,13 +22,18 @@ TESS_TOL = 0.02  # mm: the walls' position matters to well under a module
 def closed_thickness(part: Part, carrier: str, k: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
     import trimesh
 
-    verts, faces, base = [], [], 0
-    for name, surf in part.surfaces.items():
-        for patch in surface_patches(surf):
-            v, f = tessellate(patch, TESS_TOL).triangles()
-            verts.append(v)
-            faces.append(f + base)
-            base += len(v)
+    if part.is_step:            # the walls are the B-rep's other faces
+        from ..brep import triangles
+        v, f, _ = triangles(part.solid.brep, TESS_TOL)
+        verts, faces = [v], [f]
+    else:
+        verts, faces, base = [], [], 0
+        for name, surf in part.surfaces.items():
+            for patch in surface_patches(surf):
+                v, f = tessellate(patch, TESS_TOL).triangles()
+                verts.append(v)
+                faces.append(f + base)
+                base += len(v)
     mesh = trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
     down = -np.asarray(k, float)
     far: dict[str, np.ndarray] = {}

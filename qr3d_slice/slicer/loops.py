@@ -81,6 +81,31 @@ def link_terminals(plane: np.ndarray, xy: np.ndarray, succ: np.ndarray, chord: n
     chord[tails[mt]] = LINK
 
 
+OPEN = 3        # chord kind: from an open piece's end back to its start (not a curve)
+
+
+def close_pieces(succ: np.ndarray, chord: np.ndarray) -> np.ndarray:
+    """Close every open piece (a contour from one patch edge to another) by a
+    chord from its end back to its start, of kind OPEN (in place), so that
+    the graph is one of cycles; returns the mask of the pieces' starts."""
+    n = len(succ)
+    has_pred = np.zeros(n, dtype=bool)
+    has_pred[succ[succ >= 0]] = True
+    pred = np.arange(n)
+    pred[succ[succ >= 0]] = np.flatnonzero(succ >= 0)
+    root = np.where(has_pred, pred, np.arange(n))
+    # pointer jumping back to each piece's start (log2 n rounds reach it; on
+    # closed loops it never settles, but only the pieces' ends are read)
+    for _ in range(n.bit_length() + 1):
+        root = root[root]
+    tails = np.flatnonzero(succ < 0)
+    succ[tails] = root[tails]
+    chord[tails] = OPEN
+    start = np.zeros(n, dtype=bool)
+    start[root[tails]] = True
+    return start
+
+
 def order_loops(succ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(loop label, rank in loop) of every node of a graph of disjoint cycles."""
     n = len(succ)

@@ -45,7 +45,14 @@ from shapely.geometry import MultiPolygon
 from ..errors import QR3DError
 from ..model import SolidSpec
 from .chords import arc_midpoints, chord_height_error, chord_ok
-from .loops import LINK, SectionWarning, link_terminals, order_loops, rings_to_polygons
+from .loops import (
+    LINK,
+    SectionWarning,
+    close_pieces,
+    link_terminals,
+    order_loops,
+    rings_to_polygons,
+)
 from .marching import CONTOUR, patch_contours
 from .slice_grid import SliceGrid, make_grid, with_lines
 
@@ -67,6 +74,7 @@ class Loop:
     patch: np.ndarray       # (n,) patch index (spec.patches)
     kind: np.ndarray        # (n,) CONTOUR (on the surface) or WALL (a slab's wall)
     link: np.ndarray        # (n,) the chord to the next vertex crosses a patch edge or seam
+    closed: bool = True     # False: an open piece from one patch edge to another (open_edges)
 
     @property
     def area(self) -> float:
@@ -86,10 +94,14 @@ class Slicer:
 
     def __init__(self, spec: SolidSpec, chord_tol: float = DEFAULT_CHORD_TOL, *,
                  grid_tol: float | None = None, min_per_span: int = 3,
-                 max_per_span: int = 24):
+                 max_per_span: int = 24, open_edges: bool = False):
+        """open_edges: the patches are a piece of a larger boundary (a STEP
+        part's grooved face): a contour that reaches a patch edge is not
+        joined to another, but ends there, an open Loop (closed=False)."""
         if not chord_tol > 0:
             raise ValueError("chord_tol must be > 0")
         self.spec = spec
+        self.open_edges = open_edges
         self.chord_tol = float(chord_tol)
         self.grid_tol = float(grid_tol) if grid_tol is not None else GRID_TOL_FACTOR * self.chord_tol
         topo = spec.topology if (spec.kind == "slab" or len(spec.patches) > 1) else None
@@ -190,7 +202,11 @@ class Slicer:
             return QR3DError(self.spec.file, pt.label, f"section at z = {zb[plane[i]]:g}: {msg},"
                              f" at ({x:.4g}, {y:.4g}), (u, v) = ({uv[i, 0]:.6g}, {uv[i, 1]:.6g})")
 
-        link_terminals(plane, xyz[:, :2], succ, chord, self.link_tol, describe)
+        if self.open_edges:
+            opened = close_pieces(succ, chord)
+        else:
+            link_terminals(plane, xyz[:, :2], succ, chord, self.link_tol, describe)
+            opened = np.zeros(len(succ), dtype=bool)
         cnt = np.bincount(succ, minlength=len(succ))
         if np.any(succ < 0) or np.any(cnt != 1):
             bad = int(np.flatnonzero(succ < 0)[0]) if np.any(succ < 0) else int(np.flatnonzero(cnt != 1)[0])
@@ -219,15 +235,18 @@ class Slicer:
         PA = np.concatenate([patch[keep], new[5]])
         KI = np.concatenate([kind[keep], np.full(len(new[0]), CONTOUR, dtype=np.int8)])
         AF = np.concatenate([after[keep], np.zeros(len(new[0]), dtype=bool)])
+        OP = np.concatenate([opened[keep], np.zeros(len(new[0]), dtype=bool)])
         o = np.lexsort((F, K, Lb, P))
-        P, Lb, XY, UV, PA, KI, AF = P[o], Lb[o], XY[o], UV[o], PA[o], KI[o], AF[o]
+        P, Lb, XY, UV, PA, KI, AF, OP = P[o], Lb[o], XY[o], UV[o], PA[o], KI[o], AF[o], OP[o]
         brk = np.flatnonzero(np.diff(Lb) != 0) + 1
         starts = np.concatenate([[0], brk])
         ends = np.concatenate([brk, [len(Lb)]])
         per_plane: list[list[Loop]] = [[] for _ in zb]
         for a, b in zip(starts.tolist(), ends.tolist()):
-            per_plane[int(P[a])].append(Loop(XY[a:b], UV[a:b], PA[a:b], KI[a:b],
-                                             np.roll(AF[a:b], -1)))
+            head = np.flatnonzero(OP[a:b])
+            r = -int(head[0]) if len(head) else 0      # an open piece starts at its head
+            per_plane[int(P[a])].append(Loop(*(np.roll(x[a:b], r) for x in (XY, UV, PA, KI)),
+                                             np.roll(AF[a:b], r - 1), closed=not len(head)))
         return [LayerContours(float(z), float(h), tuple(lp)) for z, h, lp in zip(zb, hs, per_plane)], fails
 
     def _untangle_saddles(self, pairs, new, fails, args):

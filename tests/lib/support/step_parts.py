@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from numpy.polynomial.legendre import leggauss
 from OCP.BRep import BRep_Tool
 from OCP.BRepAlgoAPI import BRepAlgoAPI_Cut
 from OCP.BRepBuilderAPI import (
@@ -40,6 +41,7 @@ from OCP.TopExp import TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Solid
 
 from qr3d_slice.brep import quiet_occt
+from qr3d_slice.bspline import BSplineSurface
 
 
 def _solid(shape) -> TopoDS_Solid:
@@ -174,6 +176,24 @@ def extruded_profile(height: float = 12.0) -> TopoDS_Solid:
 def box_with_hole(size=(40.0, 30.0, 10.0), radius: float = 5.0):
     """A box with a vertical cylindrical hole at its centre (section tests)."""
     return plate_with_hole(size, (size[0] / 2, size[1] / 2), radius)
+
+
+# ------------------------------------------------------------------ volumes
+
+def enclosed(s: BSplineSurface) -> float:
+    """(1/3) of the integral of r . (r_u x r_v) over s (Gauss per knot span):
+    the patch's share of the volume of a closed surface it is part of."""
+    x, w = leggauss(8)
+
+    def nodes(knots, p):
+        br = np.unique(knots[p:len(knots) - p])
+        a, b = br[:-1, None], br[1:, None]
+        return ((a + b) / 2 + (b - a) / 2 * x).ravel(), ((b - a) / 2 * w).ravel()
+
+    (uu, wu), (vv, wv) = nodes(s.knots_u, s.degree[0]), nodes(s.knots_v, s.degree[1])
+    d = s.grid_derivatives(uu, vv, 1)
+    f = np.einsum("ijk,ijk->ij", d[:, :, 0, 0], np.cross(d[:, :, 1, 0], d[:, :, 0, 1]))
+    return float((wu[:, None] * wv[None, :] * f).sum() / 3)
 
 
 # ------------------------------------------------------------------ writing

@@ -1,0 +1,211 @@
+"""STEP parts end to end (issue 11): a CAD solid in, the code grooved into the
+face the user points at, the same solid out as STEP, G-code and STL.
+
+The parts are built in code with Open CASCADE (support.step_parts) and go
+through the commands as a user runs them: `qr3d embed bracket.step --at X,Y,Z
+--data ... -o out.step`, `qr3d check out.step`, `qr3d slice out.step`.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeVertex
+from OCP.BRepExtrema import BRepExtrema_DistShapeShape
+from OCP.gp import gp_Pnt
+from OCP.TopAbs import TopAbs_SHELL
+from OCP.TopExp import TopExp_Explorer
+from support import step_parts as sp
+from support.gcode_parser import parse_gcode
+from support.step_parts import enclosed
+
+from qr3d_slice import brep
+from qr3d_slice.cli import main
+from qr3d_slice.partfile import read_part
+
+DATA = "SN-0001"
+
+# part, where the code goes, options
+CASES = {
+    "plate": ("filleted_plate", (30.0, 20.0, 8.0), []),             # a plane trimmed by fillets
+    "bottle": ("bottle", (0.0, 15.0, 16.0), ["--module-mm", "0.6"]),  # a cylinder
+}
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    """Each case's STEP file, embedded once through `qr3d embed`."""
+    d = tmp_path_factory.mktemp("step-parts")
+    out = {}
+    for case, (name, at, opts) in CASES.items():
+        src = sp.write(getattr(sp, name)(), d / f"{name}.step")
+        dst = d / f"{case}.qr.step"
+        assert main(["embed", str(src), "--at", ",".join(map(str, at)), "--data", DATA,
+                     "-o", str(dst), *opts]) == 0
+        out[case] = (src, dst)
+    return out
+
+
+def _distance(solid, point) -> float:
+    """The distance from point to the solid's boundary (its shell: a solid
+    itself is at distance 0 from every point inside it)."""
+    ex = TopExp_Explorer(solid, TopAbs_SHELL)
+    dss = BRepExtrema_DistShapeShape(BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, point))).Vertex(),
+                                     ex.Current())
+    return dss.Value()
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_embedded_step_is_the_solid_minus_its_grooves(made, case):
+    src, dst = made[case]
+    before, after = brep.read_step(src), brep.read_step(dst)
+    assert brep.is_valid(after.solid) and brep.is_closed(after.solid)
+    part = read_part_of(dst)
+    grooved = part.solid.grooved
+    assert part.qr.embedded is not None and part.qr.surface == f"face:{grooved}"
+    # the volume the grooves took: the grooved patch against the face's own
+    # surface over the same parameters
+    patch = part.surfaces[part.qr.surface]
+    (ua, uf), (vg, vl) = patch.domain
+    code_face = grooved - 1                           # the rest of the old face keeps its index
+    orig = brep.face_bspline(before.faces[code_face], min_degree=3)
+    middle = orig.split(u=[ua, uf], v=[vg, vl])[1][1]
+    want = enclosed(patch) - enclosed(middle)
+    got = brep.volume(after.solid) - brep.volume(before.solid)
+    assert want < -1.0 and got == pytest.approx(want, rel=1e-4)
+    # away from the code, the solid is the original: points of every other
+    # face, and of the code's face outside the grooved patch, stay on it (1 um)
+    v, f, src_face = brep.triangles(after, 0.05)
+    rng = np.random.default_rng(3)
+    away = np.flatnonzero(np.isin(np.arange(len(v)), f[src_face != grooved].ravel()))
+    for p in v[rng.choice(away, 60, replace=False)]:
+        assert _distance(before.solid, p) <= 1e-3
+    # and the grooves are where the code is: some points of the grooved face lie
+    # deeper than a module below the original
+    inside = np.unique(f[src_face == grooved].ravel())
+    depth = max(_distance(before.solid, p) for p in v[rng.choice(inside, 60, replace=False)])
+    assert depth > part.qr.embedded.module_mm
+
+
+def read_part_of(step_path):
+    """A bare STEP file as the commands read it (its code from the header)."""
+    import argparse
+
+    from qr3d_slice.commands.common import load_part
+    ns = argparse.Namespace(part=str(step_path), sets=[], data=None, at=None, surface=None,
+                            module_mm=None, ecc=None, rotate_deg=None, ob_lim=None, profile=None)
+    return load_part(ns)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_check_reads_the_code_of_the_embedded_step(made, case, capsys):
+    _, dst = made[case]
+    assert main(["check", str(dst)]) == 0
+    assert f"read '{DATA}'" in capsys.readouterr().out
+
+
+def test_slice_cuts_the_brep_and_the_roads_show_the_code(made, tmp_path, capsys):
+    _, dst = made["plate"]
+    gcode = tmp_path / "plate.gcode"
+    assert main(["slice", str(dst), "-o", str(gcode)]) == 0
+    prog = parse_gcode(gcode.read_text())
+    z = prog.layer_z()
+    tops = sorted(z[n] for n in z if n >= 0)
+    assert tops[-1] - tops[0] == pytest.approx(8.0 - 0.14, abs=0.15)    # the plate is 8 mm
+    capsys.readouterr()
+    # the code as the printed roads make it, decoded
+    assert main(["check", str(dst), "--from-gcode", str(gcode)]) == 0
+    assert f"read '{DATA}'" in capsys.readouterr().out
+
+
+def test_layer_contours_lie_on_the_exact_brep(made):
+    """Vertices of a layer through the grooves are on the B-rep (the grooved
+    face cut by qr3d's own slicer, the rest by Open CASCADE), within 1 um."""
+    from qr3d_slice.slicer.brep_slicing import BrepSlicer, grooved_patch
+    _, dst = made["plate"]
+    part = read_part_of(dst)
+    sl = BrepSlicer(part.solid, grooved_patch(part), 1e-3)
+    z = 8.0 - 0.6 * part.qr.embedded.module_mm
+    region = sl.sections([z])[0]
+    rings = [np.asarray(r.coords) for p in region.geoms for r in (p.exterior, *p.interiors)]
+    assert len(rings) > 10                      # the outline and the grooves' holes
+    pts = np.concatenate(rings)
+    for p in pts[np.random.default_rng(5).choice(len(pts), 80, replace=False)]:
+        assert _distance(part.solid.brep.solid, (p[0], p[1], z)) <= 1e-6
+
+
+def test_a_part_file_with_step_is_written_beside_its_step(made, tmp_path, capsys):
+    src, _ = made["plate"]
+    part = tmp_path / "bracket.json"
+    (tmp_path / "bracket.step").write_bytes(src.read_bytes())
+    part.write_text(json.dumps({"format": "qr3d-part/1", "name": "bracket", "units": "mm",
+                                "step": "bracket.step", "profile": "zortrax-m200-abs",
+                                "qr": {"data": DATA, "at": {"point": [30, 20, 8]}}}))
+    out = tmp_path / "out" / "bracket.qr.json"
+    out.parent.mkdir()
+    assert main(["embed", str(part), "-o", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["step"] == "bracket.qr.step" and "surfaces" not in doc
+    assert (out.parent / "bracket.qr.step").is_file()
+    again = read_part(out)
+    assert again.qr.embedded is not None and again.solid.grooved is not None
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 0
+
+
+def test_a_file_in_inches_embeds_in_mm(tmp_path, capsys):
+    src = sp.write(sp.filleted_plate(), tmp_path / "inch.step", unit="INCH")
+    dst = tmp_path / "inch.qr.step"
+    assert main(["embed", str(src), "--at", "30,20,8", "--data", DATA, "-o", str(dst)]) == 0
+    lo, hi = brep.bounds(brep.read_step(dst))
+    assert hi - lo == pytest.approx([60.0, 40.0, 8.0], abs=1e-4)
+
+
+def test_export_writes_the_embedded_step_as_stl(made, tmp_path):
+    import trimesh
+    _, dst = made["plate"]
+    stl = tmp_path / "plate.stl"
+    assert main(["export", str(dst), "-o", str(stl), "--tol", "0.05"]) == 0
+    mesh = trimesh.load(stl)
+    assert mesh.is_watertight
+    assert mesh.volume == pytest.approx(brep.volume(brep.read_step(dst).solid), rel=5e-3)
+
+
+# ---------------------------------------------------------------- bad input
+
+@pytest.fixture(scope="module")
+def hole_step(tmp_path_factory):
+    return sp.write(sp.plate_with_hole(), tmp_path_factory.mktemp("hole") / "hole.step")
+
+
+@pytest.mark.parametrize("args,says", [
+    (["--at", "30,20,20", "--data", DATA], "qr.at.point: the point is 12 mm from the nearest face"),
+    (["--at", "30,20,8", "--data", DATA], "does not fit in face:"),             # the hole beside
+    (["--at", "30,20,8", "--data", DATA, "--surface", "face:99"], "no face 99"),
+    (["--at", "30,20,8"], "--at needs --data"),
+    (["--data", DATA], "--data needs --at"),
+])
+def test_bad_step_input_is_a_clear_error_and_writes_nothing(hole_step, tmp_path, capsys, args,
+                                                             says):
+    out = tmp_path / "x.step"
+    assert main(["embed", str(hole_step), *args, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err and str(hole_step) in err
+    assert not out.exists()
+
+
+def test_step_options_on_a_part_file_are_an_error(tmp_path, capsys):
+    from support.parts import tag_doc, write_doc
+    part = write_doc(tag_doc(), tmp_path / "tag.json")
+    assert main(["validate", str(part), "--data", DATA]) == 2
+    assert "--data applies to a bare STEP file" in capsys.readouterr().err
+
+
+def test_a_file_that_is_not_step_is_an_error(tmp_path, capsys):
+    bad = tmp_path / "bad.step"
+    bad.write_text("solid x\nendsolid x\n")
+    assert main(["slice", str(bad), "-o", str(tmp_path / "x.gcode")]) == 2
+    assert "is not a STEP file" in capsys.readouterr().err
+    assert not (tmp_path / "x.gcode").exists()
