@@ -27,10 +27,21 @@ from qr3d_slice.partfile import read_part
 
 DATA = "SN-0001"
 
+def _loft_top(x: float = 30.0, y: float = 20.0) -> tuple[float, float, float]:
+    """The point of the lofted part's freeform top face over (x, y)."""
+    top = next(f for f in brep.BrepSolid.of(sp.lofted_top()).faces
+               if brep.face_surface(f).kind == "BSplineSurface")
+    fs = brep.face_surface(top)
+    u, v = fs.uv_of((x, y, 10.0))
+    return tuple(float(c) for c in fs.surface.evaluate([u], [v])[0])
+
+
 # part, where the code goes, options
 CASES = {
     "plate": ("filleted_plate", (30.0, 20.0, 8.0), []),             # a plane trimmed by fillets
     "bottle": ("bottle", (0.0, 15.0, 16.0), ["--module-mm", "0.6"]),  # a cylinder
+    "loft": ("lofted_top", _loft_top(), ["--module-mm", "0.8"]),      # a freeform B-spline
+    "hole": ("plate_with_hole", (20.0, 20.0, 8.0), ["--module-mm", "0.6"]),  # beside a hole
 }
 
 
@@ -77,7 +88,7 @@ def test_the_embedded_step_is_the_solid_minus_its_grooves(made, case):
     assert want < -1.0 and got == pytest.approx(want, rel=1e-4)
     # away from the code, the solid is the original: points of every other
     # face, and of the code's face outside the grooved patch, stay on it (1 um)
-    v, f, src_face = brep.triangles(after, 0.05)
+    v, f, src_face = brep.triangles(after, 0.2)     # sample points: a coarse mesh does
     rng = np.random.default_rng(3)
     away = np.flatnonzero(np.isin(np.arange(len(v)), f[src_face != grooved].ravel()))
     for p in v[rng.choice(away, 60, replace=False)]:
@@ -167,7 +178,7 @@ def test_export_writes_the_embedded_step_as_stl(made, tmp_path):
     import trimesh
     _, dst = made["plate"]
     stl = tmp_path / "plate.stl"
-    assert main(["export", str(dst), "-o", str(stl), "--tol", "0.05"]) == 0
+    assert main(["export", str(dst), "-o", str(stl), "--tol", "0.1"]) == 0
     mesh = trimesh.load(stl)
     assert mesh.is_watertight
     assert mesh.volume == pytest.approx(brep.volume(brep.read_step(dst).solid), rel=5e-3)
