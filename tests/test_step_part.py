@@ -187,23 +187,29 @@ def test_export_writes_the_embedded_step_as_stl(made, tmp_path):
 # ---------------------------------------------------------------- bad input
 
 @pytest.fixture(scope="module")
-def hole_step(tmp_path_factory):
-    return sp.write(sp.plate_with_hole(), tmp_path_factory.mktemp("hole") / "hole.step")
+def bad_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad")
+    sp.write(sp.plate_with_hole(), d / "hole.step")
+    sp.write(sp.bottle(), d / "bottle.step")
+    return d
 
 
-@pytest.mark.parametrize("args,says", [
-    (["--at", "30,20,20", "--data", DATA], "qr.at.point: the point is 12 mm from the nearest face"),
-    (["--at", "30,20,8", "--data", DATA], "does not fit in face:"),             # the hole beside
-    (["--at", "30,20,8", "--data", DATA, "--surface", "face:99"], "no face 99"),
-    (["--at", "30,20,8"], "--at needs --data"),
-    (["--data", DATA], "--data needs --at"),
+@pytest.mark.parametrize("name,args,says", [
+    ("hole", ["--at", "30,20,20", "--data", DATA],
+     "qr.at.point: the point is 12 mm from the nearest face"),
+    ("hole", ["--at", "30,20,8", "--data", DATA], "does not fit in face:"),   # over the hole
+    ("hole", ["--at", "30,20,8", "--data", DATA, "--surface", "face:99"], "no face 99"),
+    ("hole", ["--at", "30,20,8"], "--at needs --data"),
+    ("hole", ["--data", DATA], "--data needs --at"),
+    # 25 mm of code on the neck, 10 mm tall and 7 mm in radius: too small and too curved
+    ("bottle", ["--at", "0,7,45", "--data", DATA], "beyond the surface's edge"),
 ])
-def test_bad_step_input_is_a_clear_error_and_writes_nothing(hole_step, tmp_path, capsys, args,
-                                                             says):
-    out = tmp_path / "x.step"
-    assert main(["embed", str(hole_step), *args, "-o", str(out)]) == 2
+def test_bad_step_input_is_a_clear_error_and_writes_nothing(bad_dir, tmp_path, capsys, name,
+                                                             args, says):
+    src, out = bad_dir / f"{name}.step", tmp_path / "x.step"
+    assert main(["embed", str(src), *args, "-o", str(out)]) == 2
     err = capsys.readouterr().err
-    assert says in err and "Traceback" not in err and str(hole_step) in err
+    assert says in err and "Traceback" not in err and str(src) in err
     assert not out.exists()
 
 
