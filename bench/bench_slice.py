@@ -90,6 +90,7 @@ def bench(name: str, layer: float | None, stl_tol: float, tmp: Path) -> None:
     print(f"  G-code: {n_lines} lines, {res.stats.layer_count} layers, {len(roads)} roads "
           f"(read back in {t_read:.2f} s), ~{res.stats.time_s / 60:.0f} min, "
           f"{res.stats.filament_g:.1f} g")
+    print("  quality: " + quality(res.gcode, roads))
 
     if not shutil.which("prusa-slicer"):
         print("  PrusaSlicer: not installed (apt-get install prusa-slicer) - skipped")
@@ -110,6 +111,20 @@ def bench(name: str, layer: float | None, stl_tol: float, tmp: Path) -> None:
     print(f"  contour accuracy: ours {proc.chord_tol_mm * 1000:g} um from the surfaces; "
           f"the STL's {stl_tol * 1000:g} um chord tolerance "
           f"({stl_tol / proc.chord_tol_mm:.0f}x coarser) before PrusaSlicer slices it")
+
+
+def quality(text: str, roads) -> str:
+    """What issue 16 measures: size, short extrusion segments, largest |E|,
+    retractions (E-only moves backwards)."""
+    import re
+
+    import numpy as np
+    code = re.sub(r";[^\n]*", "", text)
+    e = np.array([float(v) for v in re.findall(r"\bE(-?\d+\.?\d*)", code)] or [0.0])
+    pulls = len(re.findall(r"^G1 (?:F\S+ )?E-?\d", code, re.M))
+    short = float((roads.length < 0.1).mean()) if len(roads) else 0.0
+    return (f"{len(text.encode()) / 1e6:.1f} MB, {100 * short:.1f} % of extrusions < 0.1 mm, "
+            f"max |E| {np.abs(e).max():.1f} mm, {pulls // 2} retractions")
 
 
 def main() -> None:

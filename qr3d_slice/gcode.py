@@ -12,11 +12,14 @@ E move comes before M109, so the firmware never sees an extrusion below
 ``material.min_extrude_c``.  The fan (``material.fan_percent``) comes on
 from the part's second layer.
 
-Extrusion is absolute (M82): a road of width w, height h and length L
-pushes ``w * h * L / (pi d^2 / 4) * material.flow`` mm of filament of
-diameter d.  Travels longer than ``process.retract_min_travel_mm`` that
-leave the layer's region are retracted (``material.retract_mm`` at
-``retract_speed_mm_s``) and lifted by ``process.z_hop_mm``.
+Extrusion is absolute (M82), reset by ``G92 E0`` at the start of every
+layer, so E stays below one layer's filament (+ a retraction) and keeps
+its 5 decimals' worth of precision in the firmware's float: a road of
+width w, height h and length L pushes ``w * h * L / (pi d^2 / 4) *
+material.flow`` mm of filament of diameter d.  Travels the planner marked
+(``Travel.retract``: they cross air) are retracted (``material.retract_mm``
+at ``retract_speed_mm_s``) and lifted by ``process.z_hop_mm``; a combed
+travel passes its ``via`` points.
 
 Placement: the plan is in the part's XY and the stack's Z (part bottom at
 0, raft below).  ``place`` centres the part's XY bounding box on the bed
@@ -94,7 +97,7 @@ def _plan_points(plan: PrintPlan) -> tuple[np.ndarray, np.ndarray]:
             if isinstance(m, Road):
                 xy.append(m.points)
             else:
-                xy.append(np.vstack([m.start, m.end]))
+                xy.append(m.points)
                 hop = max(hop, m.hop)
         ztop.append(lt.z + hop)
     return (np.concatenate(xy) if xy else np.zeros((0, 2))), np.asarray(ztop)
@@ -144,7 +147,8 @@ class _Emitter:
         self.pl = placement
         self.lines: list[str] = []
         self.pos = [math.nan, math.nan, math.nan]  # machine X Y Z (unknown after start G-code)
-        self.e = 0.0
+        self.e = 0.0              # E as written (reset by G92 E0 at each layer)
+        self.e_base = 0.0         # filament pushed before the last reset (time estimate)
         self.filament = 0.0
         self.retracted = False
         self.feed = None
@@ -164,7 +168,14 @@ class _Emitter:
 
     def _row(self, feed):
         x, y, z = self.pos
-        self.rows.append((x, y, z, self.e, feed))
+        self.rows.append((x, y, z, self.e_base + self.e, feed))
+
+    def reset_e(self):
+        """G92 E0: the next layer counts E from 0 (a retracted nozzle stays
+        retracted: its unretraction pushes E to +retract_mm)."""
+        self.lines.append("G92 E0")
+        self.e_base += self.e
+        self.e = 0.0
 
     def z_move(self, z: float):
         if self.pos[2] == z:
@@ -211,7 +222,8 @@ class _Emitter:
         if f and lines:
             lines[0] = "G1" + f + lines[0][2:]
         self.lines.extend(lines)
-        self.rows.extend((x, y, z, ei, road.speed) for (x, y), ei in zip(pts, e))
+        base = self.e_base
+        self.rows.extend((x, y, z, base + ei, road.speed) for (x, y), ei in zip(pts, e))
         if len(e):
             self.filament += e[-1] - self.e
             self.e = float(e[-1])
@@ -252,6 +264,7 @@ def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = Non
     elapsed_at: list[tuple[int, int]] = []   # (line index, rows so far) per layer end
     for lt in plan.layers:
         em.lines.append(f";LAYER:{lt.number}")
+        em.reset_e()
         if lt.number == FAN_LAYER and mat.fan_percent > 0:
             em.lines.append(f"M106 S{round(255 * mat.fan_percent / 100)}")
         z = lt.z + placement.dz
@@ -262,12 +275,18 @@ def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = Non
                 if m.retract and not math.isnan(em.pos[0]):  # not before the first road
                     em.retract()
                 x, y = m.end[0] + placement.dx, m.end[1] + placement.dy
+                pts = [(x, y)]
+                if m.via is not None and len(m.via):
+                    pts = [(float(vx) + placement.dx, float(vy) + placement.dy)
+                           for vx, vy in m.via] + pts
                 if first:
-                    _layer_change(em, z, x, y, m.hop)
-                else:
+                    _layer_change(em, z, *pts[0], m.hop)
+                    pts = pts[1:]
+                if pts:
                     if m.hop > 0:
                         em.z_move(z + m.hop)
-                    em.travel_xy(x, y)
+                    for px, py in pts:
+                        em.travel_xy(px, py)
                     em.z_move(z)
             else:
                 if first:  # a layer that starts where the last one ended

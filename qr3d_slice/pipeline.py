@@ -78,7 +78,7 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
                until_readable: bool = False) -> SliceResult:
     from .gcode import write_gcode
     from .slicer.slicing import slice_solid
-    from .slicer.toolpaths import build_toolpaths
+    from .slicer.toolpaths import build_toolpaths, code_square
 
     seconds: dict[str, float] = {}
     t = time.perf_counter()
@@ -108,7 +108,7 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
         layers = slice_solid(part.solid_spec(), profile, (float(lo[2]), float(hi[2])))
     progress(f"slice: {len(layers)} layers of {profile.process.layer_height_mm:g} mm")
     lap("slice")
-    plan = build_toolpaths(layers, profile)
+    plan = build_toolpaths(layers, profile, avoid=code_square(part))   # seams off the code
     lap("toolpaths")
     res = write_gcode(plan, profile, name=part.name)
     check_printable(res.text, profile, source=part.name)

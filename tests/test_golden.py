@@ -1,8 +1,9 @@
 """Golden G-code: `qr3d slice` of the three examples gives the G-code it gave
 before the house was rebuilt (tests/golden/*.json, summed up by
 support.gcode_summary from the output of 75aa766, the tablet at its new
-Ob_lim 0.18).  A change that means to change the G-code regenerates them
-and says why in its commit."""
+Ob_lim 0.18), regenerated for issue 16: merged near-collinear points (5 um),
+G92 E0 at every layer, aligned seams kept off the code square, combed travels.  A change that means
+to change the G-code regenerates them and says why in its commit."""
 
 import json
 from pathlib import Path

@@ -110,17 +110,30 @@ class Travel:
     """A move without extrusion from ``start`` to ``end`` (XY, same layer).
 
     ``retract``: pull the filament back before and push it after;
-    ``hop``: lift Z by this much (mm) for the move (0 = no z-hop).
+    ``hop``: lift Z by this much (mm) for the move (0 = no z-hop);
+    ``via``: (K, 2) points passed on the way (a combed travel), or None.
     """
 
     start: np.ndarray
     end: np.ndarray
     retract: bool = False
     hop: float = 0.0
+    via: np.ndarray | None = None
+
+    @property
+    def points(self) -> np.ndarray:
+        """(K + 2, 2) the travel's path: start, via points, end."""
+        parts = [np.asarray(self.start)[None, :2]]
+        if self.via is not None and len(self.via):
+            parts.append(np.asarray(self.via)[:, :2])
+        parts.append(np.asarray(self.end)[None, :2])
+        return np.concatenate(parts)
 
     @property
     def length(self) -> float:
-        return float(np.hypot(*(np.asarray(self.end) - np.asarray(self.start))))
+        if self.via is None or not len(self.via):
+            return float(np.hypot(*(np.asarray(self.end) - np.asarray(self.start))))
+        return float(np.hypot(*np.diff(self.points, axis=0).T).sum())
 
 
 @dataclass(frozen=True, eq=False)

@@ -42,6 +42,7 @@ MAX_GAP = 1.6      # ... at most this x w
 SPUR = 0.5         # x w: medial-axis branches shorter than this into corners are dropped
 WIDTH_STEP = 0.02  # mm: gap-fill widths are rounded to this
 SIMPLIFY = 0.005   # mm: gap-fill centrelines are simplified by this much at most
+GAP_PIECE = 0.2    # mm: a gap-fill road changes width at most this often along a straight run
 MITRE = dict(join_style="mitre", mitre_limit=4.0)
 
 
@@ -53,6 +54,7 @@ class Perimeters:
     gap_fill: tuple[tuple[np.ndarray, np.ndarray], ...]  # (polyline (N, 2), widths (N - 1,) mm)
     infill_area: MultiPolygon                   # inside the innermost wall's inner edge
     narrow_loops: tuple[np.ndarray, ...] = ()   # concentric fill of parts too narrow to hatch
+    comb_area: MultiPolygon = MultiPolygon()    # inside the outer walls' centrelines (travel)
 
 
 def opening(geom, r: float):
@@ -96,8 +98,10 @@ def concentric_loops(area, w: float, count: int):
     """Up to ``count`` concentric loops inside ``area``.
 
     Returns (loops per depth, the gaps they cannot reach, what is left
-    inside the last loop's inner edge)."""
+    inside the last loop's inner edge, the area inside the first loops'
+    centrelines)."""
     walls: list[tuple[np.ndarray, ...]] = []
+    first = MultiPolygon()
     gaps = []
     last = as_multipolygon(area)  # still to fill; its edge is the previous loop's inner edge
     for _ in range(count):
@@ -109,22 +113,24 @@ def concentric_loops(area, w: float, count: int):
             last = MultiPolygon()
             break
         gaps.append(last.difference(centre.buffer(w / 2, quad_segs=8)))
+        if not walls:
+            first = centre
         walls.append(tuple(loops_of(centre)))
         last = as_multipolygon(centre.buffer(-w / 2, **MITRE))
-    return walls, gaps, last
+    return walls, gaps, last, first
 
 
 def generate_perimeters(region, width: float, count: int) -> Perimeters:
     """Walls, gap fill and infill area of ``region`` (usually one island)."""
     w = float(width)
-    walls, gaps, last = concentric_loops(region, w, count)
+    walls, gaps, last, comb = concentric_loops(region, w, count)
     narrow_loops: list[np.ndarray] = []
     if count > 0 and not last.is_empty:
         # parts too narrow to hatch well get concentric loops to their middle
         infill = as_multipolygon(opening(last, MIN_HATCH * w / 2))
         narrow = as_multipolygon(last.difference(infill))
         if not narrow.is_empty:
-            loops, more_gaps, rest = concentric_loops(narrow, w, int(MIN_HATCH) + 2)
+            loops, more_gaps, rest, _ = concentric_loops(narrow, w, int(MIN_HATCH) + 2)
             narrow_loops = [loop for depth in loops for loop in depth]
             gaps += more_gaps + ([rest] if not rest.is_empty else [])
     else:
@@ -139,7 +145,7 @@ def generate_perimeters(region, width: float, count: int) -> Perimeters:
     gap_area = as_multipolygon(opening(pieces, min_w / 2 * 0.999))
     fill = tuple(gap_fill_roads(gap_area, MIN_GAP * w, MAX_GAP * w, w)) if not gap_area.is_empty else ()
     return Perimeters(walls=tuple(walls), gap_fill=fill, infill_area=infill,
-                      narrow_loops=tuple(narrow_loops))
+                      narrow_loops=tuple(narrow_loops), comb_area=comb)
 
 
 # ---------------------------------------------------------------- gap fill
@@ -249,8 +255,13 @@ def gap_fill_roads(area, min_width: float, max_width: float, road_width: float |
                    ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Centreline roads filling ``area``: (polyline (N, 2), widths (N - 1,))
     with each segment as wide as the area is there (twice the smaller
-    distance of its ends to the edge, rounded to WIDTH_STEP, clamped).
-    Straight runs of one width are merged into single segments."""
+    distance to the edge along it, rounded to WIDTH_STEP, clamped).
+
+    The width is sampled every ``min_width / 3``; a straight run of the
+    centreline is cut into pieces at least ``GAP_PIECE`` long (or the whole
+    run when it is shorter), each as wide as its narrowest sample (so the
+    road never leaves the area), and straight runs of one width are merged
+    into single segments: no segment is shorter than that but at a turn."""
     area = as_multipolygon(area)
     if area.is_empty:
         return []
@@ -270,6 +281,7 @@ def gap_fill_roads(area, min_width: float, max_width: float, road_width: float |
         if len(xy) < 2:
             continue
         seg_w = 2 * np.minimum(hk[:-1], hk[1:])
+        xy, seg_w = _pieces(xy, seg_w)
         # bins of WIDTH_STEP centred on the road width: a gap exactly one road
         # wide (the middle of a 1.2 mm QR wall) does not flicker between bins
         seg_w = np.clip(seg_w, min_width, max_width)
@@ -280,3 +292,26 @@ def gap_fill_roads(area, min_width: float, max_width: float, road_width: float |
         keep = np.concatenate([[True], turn | (np.diff(seg_w) != 0), [True]])
         out.append((xy[keep].copy(), seg_w[keep[:-1]].copy()))
     return out
+
+
+def _pieces(xy: np.ndarray, seg_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of a polyline (N, 2) with a width per segment, regrouped:
+    each straight run cut into floor(run / GAP_PIECE) (at least 1) pieces of
+    whole samples, each piece as wide as its narrowest segment."""
+    d = np.diff(xy, axis=0)
+    seg = np.hypot(*d.T)
+    n = len(seg)
+    if n < 2:
+        return xy, seg_w
+    turn = np.abs(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]) > 1e-9
+    run = np.concatenate([[0], np.cumsum(turn)])               # run of each segment
+    starts = np.flatnonzero(np.concatenate([[True], run[1:] != run[:-1]]))
+    m = np.diff(np.append(starts, n))                          # segments per run
+    run_len = np.add.reduceat(seg, starts)
+    pieces = np.maximum(np.floor(run_len / GAP_PIECE), 1).astype(np.int64)
+    j = np.arange(n) - starts[run]                             # index within the run
+    piece = (j * pieces[run]) // m[run]
+    key = np.concatenate([[True], (run[1:] != run[:-1]) | (piece[1:] != piece[:-1])])
+    first = np.flatnonzero(key)
+    widths = np.minimum.reduceat(seg_w, first)
+    return np.vstack([xy[first], xy[-1:]]), widths

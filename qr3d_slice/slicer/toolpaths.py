@@ -13,6 +13,16 @@ order is: outer walls, inner walls (outside in: the grooves' edges are laid
 first, against nothing, so they come out where they were designed), the
 concentric loops of narrow parts, gap fill, skin (an outline loop, then
 zigzag lines), sparse infill -- each group nearest-neighbour ordered.
+
+Every road's near-collinear points are merged (``paths.simplify_paths``,
+5 um).  The walls' seams line up (``paths.place_seams``: each loop's point
+nearest a target): on the first layer the target is behind the part (the
+rear of every loop), on each further layer behind the seam of the previous
+layer's longest outer wall, so a seam follows its outline up the part and
+does not jump between two near-equal rear points.  No seam is inside ``avoid`` -- the QR
+code's square grown by ``SEAM_MARGIN`` -- where the loop leaves it.  Travels are combed inside
+the outer walls' centrelines, else along the region's edge
+(``paths.with_travels``): only those that cross air retract.
 """
 
 from __future__ import annotations
@@ -37,6 +47,7 @@ INFILL_OVERLAP = 0.15   # x road width: sparse infill reaches this far into the 
 SKIN_OVERLAP = 0.3      # x road width: skin lines reach this far into the skin's outline
                         # (their round ends leave notches along the edge otherwise)
 SKIN_WALLS = 1          # loops around each skin area (Cura's "extra skin wall count")
+SEAM_MARGIN = 2.0       # mm the area kept free of seams reaches beyond ``avoid``
 
 
 def feature_speed(feature: Feature, profile, first_layer: bool) -> float:
@@ -86,32 +97,39 @@ def check_layers(layers: Sequence[Layer]) -> None:
 
 def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
                   profile, layer_number: int, height: float, first_layer: bool,
-                  start) -> tuple[list[Road], np.ndarray]:
+                  start, seam_at=None, avoid=None) -> tuple[list[Road], np.ndarray]:
     """The roads of one island in print order, and where they end."""
     p = profile.process
     w = p.road_width_mm
     pos = np.asarray(start, dtype=float)
     out: list[Road] = []
 
-    def add(feature: Feature, polylines, widths, closed: bool):
+    def add(feature: Feature, polylines, widths, closed: bool, seams: bool = False):
         """Order and append roads; ``widths``: one per polyline, a float or
-        an array of per-segment widths (gap fill)."""
+        an array of per-segment widths (gap fill, already as simple as its
+        widths allow).  ``seams``: loops start at their seams."""
         nonlocal pos
         if not polylines:
             return
         speed = feature_speed(feature, profile, first_layer)
+        if not any(np.ndim(wd) for wd in widths):
+            polylines = paths.simplify_paths(polylines, closed)
+        fixed = None
+        if seams and closed and seam_at is not None:
+            polylines = paths.place_seams(polylines, seam_at, avoid, SEAM_MARGIN)
+            fixed = [True] * len(polylines)
         roads = []
         for xy, wd in zip(polylines, widths):
             if np.ndim(wd):
                 roads.append(Road(xy, float(np.max(wd)), height, feature, speed, closed, wd))
             else:
                 roads.append(Road(xy, float(wd), height, feature, speed, closed))
-        ordered, pos = paths.order_roads(roads, pos)
+        ordered, pos = paths.order_roads(roads, pos, fixed)
         out.extend(ordered)
 
     for depth, loops in enumerate(per.walls):
         feature = Feature.WALL_OUTER if depth == 0 else Feature.WALL_INNER
-        add(feature, list(loops), [w] * len(loops), True)
+        add(feature, list(loops), [w] * len(loops), True, seams=True)
     if per.narrow_loops:
         add(Feature.WALL_INNER, list(per.narrow_loops), [w] * len(per.narrow_loops), True)
     if per.gap_fill:
@@ -147,11 +165,14 @@ def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
 def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
                 sparse: MultiPolygon, profile, start, *, number: int | None = None,
                 region: MultiPolygon | None = None,
-                extra_first: Sequence[Road] = ()) -> tuple[LayerToolpaths, np.ndarray]:
+                extra_first: Sequence[Road] = (), seam_at=None,
+                avoid=None) -> tuple[LayerToolpaths, np.ndarray]:
     """One part layer's toolpaths (islands nearest-first) and its end position.
 
     ``number``: the layer's place in the part (0 = first, printed at the
-    first-layer speed); defaults to ``layer.index``."""
+    first-layer speed); defaults to ``layer.index``.  ``seam_at``: where the
+    walls' seams go (``paths.seam_target``; None: wherever the walls are
+    entered); ``avoid``: no seam there where a loop can have it elsewhere."""
     number = layer.index if number is None else number
     first = number == 0
     region = prepare_region(layer.region) if region is None else region
@@ -167,17 +188,22 @@ def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
         s_k = solid.intersection(isl) if not solid.is_empty else solid
         f_k = sparse.intersection(isl) if not sparse.is_empty else sparse
         r, pos = _island_roads(per, s_k, f_k, profile=profile, layer_number=number,
-                               height=layer.height, first_layer=first, start=pos)
+                               height=layer.height, first_layer=first, start=pos,
+                               seam_at=seam_at, avoid=avoid)
         roads += r
     p = profile.process
+    comb = disjoint_union([per.comb_area for per in perims])
     moves = paths.with_travels(roads, region, start, retract_min=p.retract_min_travel_mm,
-                               z_hop=p.z_hop_mm)
+                               z_hop=p.z_hop_mm, comb=[comb, region])
     return LayerToolpaths(number, layer.z, layer.height, tuple(moves), region), pos
 
 
-def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
+def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None) -> PrintPlan:
     """Every layer's toolpaths, raft first, in the part's frame (the raft
-    below the first layer's bottom)."""
+    below the first layer's bottom).
+
+    ``avoid``: an XY area of the part frame (the QR code's square, see
+    ``code_square``) where no wall has its seam if it can have it elsewhere."""
     check_layers(layers)
     p = profile.process
     w = p.road_width_mm
@@ -193,6 +219,10 @@ def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
     first_region = next(r for r in regions if not r.is_empty)
     x0, y0, x1, y1 = shapely.union_all(regions).bounds
     pos = np.array([x0, y0])
+    seam_at = paths.seam_target((x0, y0, x1, y1))
+    if avoid is not None:
+        avoid = as_multipolygon(avoid)
+        avoid = None if avoid.is_empty else avoid
     out: list[LayerToolpaths] = []
     z0 = layers[0].z_bottom
     for raft_layer in build_raft(first_region, profile, z0):
@@ -206,8 +236,33 @@ def build_toolpaths(layers: Sequence[Layer], profile) -> PrintPlan:
     for i, layer in enumerate(layers):
         solid, sparse = split[i]
         lt, pos = build_layer(layer, perims[i], solid, sparse, profile, pos, number=i,
-                              region=regions[i], extra_first=skirt if i == 0 else ())
+                              region=regions[i], extra_first=skirt if i == 0 else (),
+                              seam_at=seam_at, avoid=avoid)
         out.append(lt)
+        # the next layer's seams go behind this one's longest outer wall's
+        outer = [r for r in lt.roads if r.feature is Feature.WALL_OUTER]
+        if outer:
+            seam_at = max(outer, key=lambda r: r.length).start + (0.0, paths.SEAM_BEHIND)
     zmax = max(layer.z for layer in layers)
     return PrintPlan(layers=tuple(out), part_bounds=(x0, y0, z0, x1, y1, zmax),
                      raft_height=raft_height(profile))
+
+
+def code_square(part):
+    """The XY square (part frame) of a part's embedded QR code, from the
+    frame its embedding recorded (``qr.embedded``), or None."""
+    from shapely.geometry import Polygon
+    emb = getattr(getattr(part, "qr", None), "embedded", None)
+    if emb is None or None in (emb.frame_origin, emb.frame_x, emb.frame_y):
+        return None
+    n, lm = emb.modules, emb.module_mm
+    if not n or not lm:
+        return None
+    o, ex, ey = (np.asarray(v, dtype=float)[:3] for v in (emb.frame_origin, emb.frame_x, emb.frame_y))
+    ex, ey = ex / np.linalg.norm(ex), ey / np.linalg.norm(ey)
+    h = n * lm / 2
+    corners = [o + sx * h * ex + sy * h * ey for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    square = Polygon([c[:2] for c in corners])
+    # a code on a steep face (a cylinder's side) projects to a thin strip:
+    # widen it by a module so the seams keep off the code's columns
+    return square if square.area >= (n * lm) ** 2 / 4 else square.buffer(lm)

@@ -254,8 +254,11 @@ def test_end_gcode_and_e_bookkeeping(profile, cyl):
     _, _, res, g = cyl
     lines = res.text.rstrip("\n").splitlines()
     assert lines[-1] == "M84 ; motors off"
-    # every retraction is undone before the next extrusion
-    assert g.final_e == pytest.approx(g.filament_mm - profile.material.retract_mm - 2.0, abs=1e-3)
+    # every retraction is undone before the next extrusion; E restarts at 0
+    # each layer (G92 E0), so what is left is the last layer's filament
+    last = g.layers[-1]
+    pushed = sum(s.e for s in g.segments if s.layer == last)
+    assert g.final_e == pytest.approx(pushed - profile.material.retract_mm - 2.0, abs=1e-3)
 
 
 def test_part_not_at_z0_lands_on_the_raft(profile):
