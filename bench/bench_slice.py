@@ -1,15 +1,17 @@
-"""part.json -> G-code for the wave and the tablet, stage by stage, and (where
-Debian's ``prusa-slicer`` is installed) the same part exported as STL and
-sliced by PrusaSlicer at the same layer height, in the same run.
+"""qr3d slice against CuraEngine (and PrusaSlicer) on the examples, in the
+same run, several times each; prints the stage times and the ratios.
 
-    /work/venv/bin/python bench/bench_slice.py [--layer 0.14] [--stl-tol 0.01] [--only wave]
+    .venv/bin/python bench/bench_slice.py [--runs 3] [--only puck] [--stl-tol 0.05] [--prusa]
 
-Ours: embed -> solid (validation mesh) -> direct slicing of the B-spline
-surfaces (contours to the profile's chord tolerance) -> toolpaths + G-code.
-PrusaSlicer: the embedded part's solid tessellated to ``--stl-tol`` (the
-``qr3d export`` default, 0.01 mm), written as STL, sliced from that mesh.
-The ratio compares slicing proper (ours: solid + slice + toolpaths+gcode;
-theirs: prusa-slicer's wall time) -- the embedding is common to both.
+Ours: the whole process, part file to G-code -- embed, solid (validation
+mesh), direct slicing of the B-spline surfaces (contours within the
+profile's 1 um chord tolerance), toolpaths, G-code -- in this process, the
+best of --runs.  CuraEngine 4.13 (Debian's ``cura-engine``; the printer
+definitions from Debian's ``cura`` package, found in CURA_DEFINITIONS or
+/tmp/cura/x/usr/share/cura/resources) and PrusaSlicer 2.5 (``--prusa``,
+Debian's ``prusa-slicer``) slice the embedded part's STL tessellated to
+--stl-tol (0.05 mm: the issue's), at the same layer height, 2 walls, 20 %
+infill; the export is not counted for them.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from qr3d_slice.partfile import part_from_dict  # noqa: E402
 from qr3d_slice.pipeline import embedded, slice_part  # noqa: E402
 from qr3d_slice.roads import read_roads  # noqa: E402
 
-CASES = {"wave": {}, "tablet": {"ob_lim": 0.2}}   # the tablet embeds within its thickness at 0.20
+CASES = {"wave": {}, "puck": {}, "tablet": {"ob_lim": 0.2}}   # the tablet embeds within its thickness at 0.20
 
 
 def load(name: str, layer: float | None):
@@ -69,48 +71,94 @@ def prusa_version() -> str:
     return "PrusaSlicer"
 
 
-def bench(name: str, layer: float | None, stl_tol: float, tmp: Path) -> None:
+def cura_definitions() -> Path | None:
+    import os
+    for d in (os.environ.get("CURA_DEFINITIONS"), "/usr/share/cura/resources",
+              "/tmp/cura/x/usr/share/cura/resources"):
+        if d and (Path(d) / "definitions" / "fdmprinter.def.json").is_file():
+            return Path(d)
+    return None
+
+
+def cura(stl: Path, out: Path, part) -> tuple[float, str]:
+    import os
+    res = cura_definitions()
+    proc, pr = part.profile.process, part.profile.printer
+    env = dict(os.environ, CURA_ENGINE_SEARCH_PATH=f"{res}/definitions:{res}/extruders")
+    sets = {"layer_height": proc.layer_height_mm, "layer_height_0": proc.first_layer_height_mm,
+            "wall_line_count": 2, "top_layers": 4, "bottom_layers": 4,
+            "infill_sparse_density": 20, "material_diameter": pr.filament_mm,
+            "machine_width": pr.bed_x_mm, "machine_depth": pr.bed_y_mm,
+            "machine_height": pr.height_mm, "center_object": "true",
+            "machine_gcode_flavor": "RepRap (Marlin/Sprinter)"}
+    cmd = ["CuraEngine", "slice", "-j", str(res / "definitions" / "fdmprinter.def.json")]
+    for k, v in sets.items():
+        cmd += ["-s", f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"]
+    cmd += ["-e0", "-l", str(stl), "-o", str(out)]
+    t = time.perf_counter()
+    run = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    dt = time.perf_counter() - t
+    if run.returncode != 0 or not out.is_file():
+        return dt, "failed: " + (run.stderr or run.stdout).strip().splitlines()[-1][:200]
+    return dt, f"{sum(1 for _ in out.open())} lines"
+
+
+def ours(name: str, layer: float | None):
+    """One whole run, part file to G-code: (stage seconds, result)."""
     part = load(name, layer)
-    proc = part.profile.process
-    print(f"\n== {name}: {proc.layer_height_mm:g} mm layers, chord tolerance "
-          f"{proc.chord_tol_mm * 1000:g} um")
     t = time.perf_counter()
     emb = embedded(part)
     t_embed = time.perf_counter() - t
     res = slice_part(emb)
     s = dict(res.seconds)
     s["embed"] = t_embed
-    ours = s["solid"] + s["slice"] + s["toolpaths+gcode"]
-    print("  ours:   " + ", ".join(f"{k} {v:.2f} s" for k, v in s.items())
-          + f"  | slicing {ours:.2f} s, total {sum(s.values()):.2f} s")
-    t = time.perf_counter()
-    roads = read_roads(res.gcode)
-    t_read = time.perf_counter() - t
-    n_lines = res.gcode.count("\n")
-    print(f"  G-code: {n_lines} lines, {res.stats.layer_count} layers, {len(roads)} roads "
-          f"(read back in {t_read:.2f} s), ~{res.stats.time_s / 60:.0f} min, "
-          f"{res.stats.filament_g:.1f} g")
-    print("  quality: " + quality(res.gcode, roads))
+    return s, res
 
-    if not shutil.which("prusa-slicer"):
-        print("  PrusaSlicer: not installed (apt-get install prusa-slicer) - skipped")
-        return
+
+def bench(name: str, layer: float | None, stl_tol: float, runs: int, with_prusa: bool,
+          tmp: Path) -> None:
+    part = load(name, layer)
+    proc = part.profile.process
+    print(f"\n== {name}: {proc.layer_height_mm:g} mm layers, chord tolerance "
+          f"{proc.chord_tol_mm * 1000:g} um; {runs} run(s) each, best taken")
     from qr3d_slice.export import export_solid
     from qr3d_slice.solid import build_solid
+    emb = embedded(part)
     t = time.perf_counter()
     solid = build_solid(emb.solid_spec(), stl_tol)
     stl = tmp / f"{name}.stl"
     export_solid(solid, stl)
-    t_stl = time.perf_counter() - t
-    print(f"  STL:    {len(solid.mesh.faces)} triangles at {stl_tol * 1000:g} um chord tolerance, "
-          f"{stl.stat().st_size / 1e6:.1f} MB, tessellated + written in {t_stl:.2f} s")
-    t_ps, what = prusa(stl, tmp / f"{name}.prusa.gcode", emb, res.placement)
-    print(f"  {prusa_version()}: {t_ps:.2f} s ({what})")
-    print(f"  ratio:  ours {ours:.2f} s / PrusaSlicer {t_ps:.2f} s = {ours / t_ps:.2f} "
-          f"(with the STL export on their side: {ours / (t_ps + t_stl):.2f})")
-    print(f"  contour accuracy: ours {proc.chord_tol_mm * 1000:g} um from the surfaces; "
-          f"the STL's {stl_tol * 1000:g} um chord tolerance "
-          f"({stl_tol / proc.chord_tol_mm:.0f}x coarser) before PrusaSlicer slices it")
+    print(f"  STL:    {len(solid.mesh.faces)} triangles at {stl_tol * 1000:g} um, "
+          f"{stl.stat().st_size / 1e6:.1f} MB (written in {time.perf_counter() - t:.2f} s; "
+          f"not counted)")
+    peers = []
+    if shutil.which("CuraEngine") and cura_definitions():
+        peers.append(("CuraEngine 4.13", lambda: cura(stl, tmp / f"{name}.cura.gcode", emb)))
+    else:
+        print("  CuraEngine: not installed (apt-get install cura-engine; definitions from the "
+              "cura package) - skipped")
+    if with_prusa and shutil.which("prusa-slicer"):
+        peers.append((prusa_version(), lambda: prusa(stl, tmp / f"{name}.prusa.gcode", emb, None)))
+    best: dict = {}
+    for _ in range(runs):               # interleaved: the machine's load hits all alike
+        s, res = ours(name, layer)
+        total = sum(s.values())
+        if "ours" not in best or total < best["ours"][0]:
+            best["ours"] = (total, s, res)
+        for label, run in peers:
+            dt, what = run()
+            if label not in best or dt < best[label][0]:
+                best[label] = (dt, what)
+    total, s, res = best["ours"]
+    print("  qr3d:   " + ", ".join(f"{k} {v:.2f} s" for k, v in s.items())
+          + f"  | whole process {total:.2f} s")
+    roads = read_roads(res.gcode)
+    print(f"  G-code: {res.gcode.count(chr(10))} lines, {res.stats.layer_count} layers, "
+          f"{len(roads)} roads, ~{res.stats.time_s / 60:.0f} min, {res.stats.filament_g:.1f} g")
+    print("  quality: " + quality(res.gcode, roads))
+    for label, _ in peers:
+        dt, what = best[label]
+        print(f"  {label}: {dt:.2f} s ({what}); ratio qr3d / it = {total / dt:.2f}")
 
 
 def quality(text: str, roads) -> str:
@@ -130,12 +178,14 @@ def quality(text: str, roads) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--layer", type=float, default=None, help="layer height (profile's if unset)")
-    ap.add_argument("--stl-tol", type=float, default=0.01, help="STL chord tolerance, mm")
+    ap.add_argument("--stl-tol", type=float, default=0.05, help="the peers' STL chord tolerance, mm")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--prusa", action="store_true", help="also PrusaSlicer (slow on the grooves)")
     ap.add_argument("--only", choices=sorted(CASES), default=None)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        for name in ([args.only] if args.only else list(CASES)):
-            bench(name, args.layer, args.stl_tol, Path(tmp))
+        for name in ([args.only] if args.only else ["wave", "puck"]):
+            bench(name, args.layer, args.stl_tol, args.runs, args.prusa, Path(tmp))
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from shapely.geometry import MultiPolygon
 
 from ..bspline import BSplineSurface
 from ..model import CompositeSurface, Part, SolidSpec, StepSolid
+from ..parallel import chunks, map_in_order, workers
 from .layer import Layer, make_layers
 from .planes import layer_planes, mid_heights
 from .section import EPS_H, Slicer
@@ -66,5 +67,11 @@ def slice_brep(part: Part, profile, z_range: tuple[float, float]) -> list[Layer]
     lo, hi = (float(z) for z in z_range)
     planes = layer_planes(profile, hi - lo)
     zs = lo + np.asarray(mid_heights(planes))
-    regions = BrepSlicer(part.solid, grooved_patch(part), profile.process.chord_tol_mm).sections(zs)
+    slicer = BrepSlicer(part.solid, grooved_patch(part), profile.process.chord_tol_mm)
+    runs = [np.asarray(r) for r in chunks(zs, max(1, min(workers(), len(zs) // 16)))]
+    regions = [mp for run in map_in_order(_sections, runs, shared=slicer, min_items=2) for mp in run]
     return make_layers(planes, regions, z0=lo)
+
+
+def _sections(slicer: BrepSlicer, zs: np.ndarray) -> list[MultiPolygon]:
+    return slicer.sections(zs)

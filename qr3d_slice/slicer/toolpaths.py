@@ -28,12 +28,14 @@ the outer walls' centrelines, else along the region's edge
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 
 import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon
 
 from ..errors import QR3DError
+from ..parallel import map_in_order
 from . import paths
 from .infill import skin_lines, sparse_lines
 from .layer import (Feature, Layer, LayerToolpaths, PrintPlan, Road, as_multipolygon,
@@ -198,6 +200,11 @@ def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
     return LayerToolpaths(number, layer.z, layer.height, tuple(moves), region), pos
 
 
+def _region_perimeters(region: MultiPolygon, *, width: float, count: int) -> list[Perimeters]:
+    """One layer's walls per island (a worker's task: see parallel.map_in_order)."""
+    return [generate_perimeters(isl, width, count) for isl in polygons(region)]
+
+
 def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None) -> PrintPlan:
     """Every layer's toolpaths, raft first, in the part's frame (the raft
     below the first layer's bottom).
@@ -211,7 +218,7 @@ def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None) -> PrintPla
     if all(r.is_empty for r in regions):
         raise QR3DError(None, "$", "nothing to print: every layer is empty")
 
-    perims = [[generate_perimeters(isl, w, p.perimeters) for isl in polygons(r)] for r in regions]
+    perims = map_in_order(partial(_region_perimeters, width=w, count=p.perimeters), regions)
     infill_areas = [disjoint_union([pp.infill_area for pp in per]) for per in perims]
     split = solid_areas(regions, infill_areas, top_layers=p.top_layers,
                         bottom_layers=p.bottom_layers, width=w)

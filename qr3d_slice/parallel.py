@@ -1,0 +1,81 @@
+"""Layers in parallel: a map over worker processes, in order.
+
+After sectioning, the layers are independent where the slicer's work is
+heaviest (walls and gap fill: GEOS offsets and differences, and Python
+around them), so they go to a pool of forked processes, one per core.
+Shapely geometries travel as WKB (they pickle so); results come back in
+the layers' order.  Fork, not spawn: the children start with the parent's
+modules loaded, in milliseconds, not seconds of imports.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable, Iterable, Sequence, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+MIN_ITEMS = 8           # fewer than this: not worth starting processes
+
+
+_JOBS: int | None = None     # set_jobs: a process that is itself one of many workers
+
+
+def set_jobs(n: int | None) -> None:
+    """Cap the processes a map uses (1: serial), or None for one per core.
+    A batch's workers slice serially: the batch already runs one per core."""
+    global _JOBS
+    _JOBS = None if n is None else max(1, int(n))
+
+
+def workers() -> int:
+    """The cores this process may run on (what the OS allows it, not the
+    machine's count), or what set_jobs capped it to."""
+    if _JOBS is not None:
+        return _JOBS
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:       # not Linux
+        return os.cpu_count() or 1
+
+
+_TASK: tuple = ()        # (fn, shared) of the running map: the forked workers inherit it
+
+
+def _run(item):
+    fn, shared = _TASK
+    return fn(item) if shared is None else fn(shared, item)
+
+
+def map_in_order(fn: Callable[..., R], items: Sequence[T], *, shared=None,
+                 jobs: int | None = None, min_items: int = MIN_ITEMS) -> list[R]:
+    """[fn(x) for x in items] -- or [fn(shared, x) ...] -- over `jobs`
+    processes (default: workers()), serial where there is one core, few
+    items, or no fork.  `shared` reaches the workers by the fork itself,
+    never pickled (a slicer with its grids); fn and the items are pickled."""
+    global _TASK
+    jobs = workers() if jobs is None else int(jobs)
+    items = list(items)
+    if jobs <= 1 or len(items) < min_items or "fork" not in multiprocessing.get_all_start_methods():
+        return [fn(x) if shared is None else fn(shared, x) for x in items]
+    jobs = min(jobs, len(items))
+    chunk = max(1, len(items) // (4 * jobs))      # a few chunks per worker: even load
+    _TASK = (fn, shared)
+    try:   # the workers fork at the first submit, after _TASK is set
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as ex:
+            return list(ex.map(_run, items, chunksize=chunk))
+    finally:
+        _TASK = ()
+
+
+def chunks(items: Sequence[T], n: int) -> Iterable[Sequence[T]]:
+    """items in n nearly equal consecutive runs."""
+    k, r = divmod(len(items), n)
+    start = 0
+    for i in range(n):
+        end = start + k + (1 if i < r else 0)
+        yield items[start:end]
+        start = end

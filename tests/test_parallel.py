@@ -1,0 +1,58 @@
+"""Layers in parallel give what one process gives: the same regions, the
+same toolpaths, the same G-code, in the same order."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from support.parts import tag_doc
+
+from qr3d_slice import parallel
+from qr3d_slice.partfile import part_from_dict
+from qr3d_slice.pipeline import embedded, slice_part
+
+
+def _square(x):
+    return x * x
+
+
+def _scaled(shared, x):
+    return shared["k"] * x + os.getpid() * 0      # runs in a worker; the dict came by fork
+
+
+def test_map_keeps_the_order_and_reaches_the_workers():
+    items = list(range(40))
+    assert parallel.map_in_order(_square, items, jobs=2) == [x * x for x in items]
+    assert parallel.map_in_order(_scaled, items, shared={"k": 3}, jobs=2) == [3 * x for x in items]
+    assert parallel.map_in_order(_square, [], jobs=2) == []
+
+
+def test_chunks_cover_the_items_in_order():
+    runs = list(parallel.chunks(list(range(10)), 3))
+    assert [len(r) for r in runs] == [4, 3, 3] and sum(runs, []) == list(range(10))
+
+
+def _worker_pids(_):
+    return os.getpid()
+
+
+def test_the_work_runs_in_other_processes():
+    pids = set(parallel.map_in_order(_worker_pids, list(range(16)), jobs=2))
+    assert os.getpid() not in pids and 1 <= len(pids) <= 2
+
+
+@pytest.fixture(scope="module")
+def tag():
+    return embedded(part_from_dict(tag_doc(), sets=["process.layer_height_mm=0.19"]))
+
+
+def test_a_parallel_slice_is_the_serial_slice(tag, monkeypatch):
+    monkeypatch.setattr(parallel, "workers", lambda: 2)
+    two = slice_part(tag)
+    monkeypatch.setattr(parallel, "workers", lambda: 1)
+    one = slice_part(tag)
+    assert len(one.layers) == len(two.layers) > 20
+    for a, b in zip(one.layers, two.layers):
+        assert a.region.equals_exact(b.region, 0.0)
+    assert one.gcode == two.gcode
