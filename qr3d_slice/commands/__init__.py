@@ -19,4 +19,5 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": ("write the (embedded) solid as STL or 3MF", "export"),
     "print": ("embed, slice and stream to a printer", "print_part"),
     "stream": ("stream a G-code file to a printer", "stream"),
+    "batch": ("one embedded, sliced, checked G-code per payload of a list", "batch"),
 }
