@@ -116,7 +116,7 @@ def ours(name: str, layer: float | None):
 
 
 def bench(name: str, layer: float | None, stl_tol: float, runs: int, with_prusa: bool,
-          tmp: Path) -> None:
+          tmp: Path, serial: bool = False) -> None:
     part = load(name, layer)
     proc = part.profile.process
     print(f"\n== {name}: {proc.layer_height_mm:g} mm layers, chord tolerance "
@@ -140,18 +140,29 @@ def bench(name: str, layer: float | None, stl_tol: float, runs: int, with_prusa:
     if with_prusa and shutil.which("prusa-slicer"):
         peers.append((prusa_version(), lambda: prusa(stl, tmp / f"{name}.prusa.gcode", emb, None)))
     best: dict = {}
+    from qr3d_slice import parallel
     for _ in range(runs):               # interleaved: the machine's load hits all alike
         s, res = ours(name, layer)
         total = sum(s.values())
         if "ours" not in best or total < best["ours"][0]:
             best["ours"] = (total, s, res)
+        if serial:                      # the same in one process: what the pool gains
+            parallel.set_jobs(1)
+            s1, _ = ours(name, layer)
+            parallel.set_jobs(None)
+            if "serial" not in best or sum(s1.values()) < best["serial"][0]:
+                best["serial"] = (sum(s1.values()), s1)
         for label, run in peers:
             dt, what = run()
             if label not in best or dt < best[label][0]:
                 best[label] = (dt, what)
     total, s, res = best["ours"]
-    print("  qr3d:   " + ", ".join(f"{k} {v:.2f} s" for k, v in s.items())
+    print(f"  qr3d ({parallel.workers()} processes): " + ", ".join(f"{k} {v:.2f} s" for k, v in s.items())
           + f"  | whole process {total:.2f} s")
+    if serial:
+        t1, s1 = best["serial"]
+        print("  qr3d (1 process): " + ", ".join(f"{k} {v:.2f} s" for k, v in s1.items())
+              + f"  | whole process {t1:.2f} s; the pool gains x{t1 / total:.2f}")
     roads = read_roads(res.gcode)
     print(f"  G-code: {res.gcode.count(chr(10))} lines, {res.stats.layer_count} layers, "
           f"{len(roads)} roads, ~{res.stats.time_s / 60:.0f} min, {res.stats.filament_g:.1f} g")
@@ -182,10 +193,11 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--prusa", action="store_true", help="also PrusaSlicer (slow on the grooves)")
     ap.add_argument("--only", choices=sorted(CASES), default=None)
+    ap.add_argument("--serial", action="store_true", help="also ours in one process (the pool's gain)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for name in ([args.only] if args.only else ["wave", "puck"]):
-            bench(name, args.layer, args.stl_tol, args.runs, args.prusa, Path(tmp))
+            bench(name, args.layer, args.stl_tol, args.runs, args.prusa, Path(tmp), args.serial)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from shapely.geometry import MultiPolygon
 
 from ..bspline import BSplineSurface
 from ..model import CompositeSurface, Part, SolidSpec, StepSolid
-from ..parallel import chunks, map_in_order, workers
+from ..parallel import map_in_order
 from .layer import Layer, make_layers
 from .planes import layer_planes, mid_heights
 from .section import EPS_H, Slicer
@@ -47,18 +47,22 @@ class BrepSlicer:
             self.patch = Slicer(spec, self.chord_tol, open_edges=True)
 
     def sections(self, zs) -> list[MultiPolygon]:
-        from ..brep import section_polygons
-
+        """The regions at zs: the grooved patch's pieces here (its surface
+        kernels use every core already), Open CASCADE's cuts of the other
+        faces over a pool of processes, a layer each."""
         zs = np.atleast_1d(np.asarray(zs, dtype=float))
         pieces = self.patch.contours(zs) if self.patch is not None else [None] * len(zs)
-        exclude = () if self.patch is None else (self.step.grooved,)
-        out = []
-        for z, lc in zip(zs, pieces):
-            curves = [] if lc is None else [lp.xy if not lp.closed else np.vstack([lp.xy, lp.xy[:1]])
-                                            for lp in lc.loops]
-            out.append(section_polygons(self.step.brep, float(z) - EPS_H, self.chord_tol,
-                                        exclude=exclude, curves=curves))
-        return out
+        cuts = [(float(z) - EPS_H, [] if lc is None else
+                 [lp.xy if not lp.closed else np.vstack([lp.xy, lp.xy[:1]]) for lp in lc.loops])
+                for z, lc in zip(zs, pieces)]
+        return map_in_order(_cut, cuts, shared=self)
+
+
+def _cut(slicer: BrepSlicer, cut) -> MultiPolygon:
+    from ..brep import section_polygons
+    h, curves = cut
+    exclude = () if slicer.patch is None else (slicer.step.grooved,)
+    return section_polygons(slicer.step.brep, h, slicer.chord_tol, exclude=exclude, curves=curves)
 
 
 def slice_brep(part: Part, profile, z_range: tuple[float, float]) -> list[Layer]:
@@ -67,11 +71,5 @@ def slice_brep(part: Part, profile, z_range: tuple[float, float]) -> list[Layer]
     lo, hi = (float(z) for z in z_range)
     planes = layer_planes(profile, hi - lo)
     zs = lo + np.asarray(mid_heights(planes))
-    slicer = BrepSlicer(part.solid, grooved_patch(part), profile.process.chord_tol_mm)
-    runs = [np.asarray(r) for r in chunks(zs, max(1, min(workers(), len(zs) // 16)))]
-    regions = [mp for run in map_in_order(_sections, runs, shared=slicer, min_items=2) for mp in run]
+    regions = BrepSlicer(part.solid, grooved_patch(part), profile.process.chord_tol_mm).sections(zs)
     return make_layers(planes, regions, z0=lo)
-
-
-def _sections(slicer: BrepSlicer, zs: np.ndarray) -> list[MultiPolygon]:
-    return slicer.sections(zs)

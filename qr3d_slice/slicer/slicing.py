@@ -10,10 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import SolidSpec
-from ..parallel import chunks, map_in_order, workers
 from .layer import Layer, make_layers
 from .planes import layer_planes, mid_heights
-from .section import BATCH_PLANES, Slicer
+from .section import Slicer
 
 
 def slice_solid(spec: SolidSpec, profile, z_range: tuple[float, float]) -> list[Layer]:
@@ -22,14 +21,7 @@ def slice_solid(spec: SolidSpec, profile, z_range: tuple[float, float]) -> list[
     lo, hi = (float(z) for z in z_range)
     planes = layer_planes(profile, hi - lo)
     zs = lo + np.asarray(mid_heights(planes))
-    slicer = Slicer(spec, profile.process.chord_tol_mm)
-    # the planes in consecutive runs, one process each (a run shares its grid
-    # refinements; the Slicer reaches the workers by the fork)
-    runs = [np.asarray(r) for r in chunks(zs, max(1, min(workers(), len(zs) // BATCH_PLANES)))]
-    regions = [mp for run in map_in_order(_sections, runs, shared=slicer, min_items=2)
-               for mp in run]
+    # one process: the surface kernels run on every core already (numba's
+    # prange), and a fork after their threads started is not safe
+    regions = Slicer(spec, profile.process.chord_tol_mm).sections(zs)
     return make_layers(planes, regions, z0=lo)
-
-
-def _sections(slicer: Slicer, zs: np.ndarray):
-    return slicer.sections(zs)
