@@ -11,8 +11,9 @@ fails, the next run resumes with the --resume-from-line the error advised
 (StreamOptions(z_unmoved=True): the simulated head did not move).  Then:
 
   exactly once   the simulator's log -- what it executed, minus what the reset
-                 undid, minus the resumes' preambles -- compared with the job:
-                 every command once, in order (duplicates and gaps counted)
+                 undid -- mapped to the job's lines by the line numbers each run
+                 sent them with (so repeated texts cannot fool it; preambles,
+                 polls and fills are the host's): every line once, in order
   time           the three runs together against one clean run of the same job
                  on a clean link (same byte rate and speed), measured here; the
                  part spent on the resumes' reconnect waits and re-heating is
@@ -44,8 +45,16 @@ from printer.protocol import frame  # noqa: E402
 from printer.protocol_sim import REGISTRY  # noqa: E402
 from printer.sample import synthetic_job  # noqa: E402
 
-HOST_LINES = ("M105",)
 _names = itertools.count()
+_links: list = []
+
+
+class _Recording(host.Link):
+    """The host's links, kept: their histories say which job line each number carried."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        _links.append(self)
 
 
 def sim_speed(texts: list[str], baud: int, move_share: float) -> float:
@@ -56,27 +65,45 @@ def sim_speed(texts: list[str], baud: int, move_share: float) -> float:
     return mean_move / (move_share * mean_bytes * 10.0 / baud)
 
 
-def judge(fw, texts: list[str], preambles: dict[int, tuple[str, ...]]) -> tuple[int, int, int]:
-    """(commands the log has in order, duplicates, missing) against the job."""
-    skip = {s: list(p) for s, p in preambles.items()}
-    ran = []
+def judge(fw, texts: list[str], links: list) -> tuple[int, int, int, int | None]:
+    """(lines run in order, repeated, missing, first line out of place) against the job.
+
+    ``links[s]`` is the Link of the port's s-th opening.  A numbered entry is the job
+    line its run sent with that number (or a poll, a fill, the preamble: the host's);
+    an unnumbered one that is a job line is the line whose number its run filled
+    (noise had turned its N into n, or a drain cut it: it ran, once, unnumbered)."""
+    fills = {s: sorted((l.n, l.job) for l in link.history.values() if l.kind == "fill" and l.job is not None)
+             for s, link in enumerate(links)}
+    order = []
     for e in fw.executed:
-        if not e.known or e.text in HOST_LINES or e.text.startswith("M110"):
+        if e.session >= len(links) or not e.known:
             continue
-        if skip.get(e.session):
-            skip[e.session].pop(0)
+        link = links[e.session]
+        if e.n is not None:
+            h = link.history.get(e.n)
+            if h is not None and h.kind == "job" and h.text == e.text:
+                order.append(h.job)
             continue
-        ran.append(e.text)
-    # align the log with the job: a repeat is a command the log has again right after an
-    # earlier stretch; a gap is one of the job's the log skips (the texts of a synthetic
-    # job are all different, so matching by text is exact)
-    i = dup = 0
-    for t in ran:
-        if i < len(texts) and t == texts[i]:
-            i += 1
-        else:
-            dup += 1
-    return i, dup, len(texts) - i
+        pending = fills[e.session]
+        for i, (_, job) in enumerate(pending):
+            if texts[job] == e.text:
+                order.append(job)
+                del pending[i]
+                break
+    seen: set[int] = set()
+    repeated = 0
+    first_bad = None
+    for k, job in enumerate(order):
+        if job in seen:
+            repeated += 1
+        elif k and job < order[k - 1] and first_bad is None:
+            first_bad = job + 1
+        seen.add(job)
+        if job != k and first_bad is None:
+            first_bad = min(job, k) + 1
+    missing = len(texts) - len(seen)
+    in_order = next((k for k, job in enumerate(order) if job != k), len(order))
+    return in_order, repeated, missing, first_bad
 
 
 def main(argv=None) -> int:
@@ -88,11 +115,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-advanced-ok", action="store_true")
     ap.add_argument("--printer-bound", action="store_true")
+    ap.add_argument("--log", help="append the host's transcripts of the fault runs to this file")
     ap.add_argument("--boot-wait", type=float, default=0.5,
                     help="seconds of silence that mean a board did not reset on opening (the host's "
                          "default is 3 s for real boards; the simulated one boots in 0.05 s)")
     a = ap.parse_args(argv)
     host.BOOT_WAIT = a.boot_wait
+    host.Link = _Recording
     if a.gcode:
         with open(a.gcode, encoding="utf-8", errors="replace") as f:
             lines = f.read().splitlines()
@@ -120,21 +149,20 @@ def main(argv=None) -> int:
     drop_at, reset_at = int(0.35 * n), int(0.7 * n)
     url = (f"sim://?{base}&name={name}&corrupt=0.01&drop_ok=0.01&noise=0.01"
            f"&drop_after={drop_at}&reset_after={reset_at}")
-    runs, preambles, resume, spent_waiting = [], {}, 1, 0.0
+    runs, resume, spent_waiting = [], 1, 0.0
+    _links.clear()
     t0 = time.monotonic()
     for attempt in range(6):
         t_run = time.monotonic()
         try:
             report = stream(lines, url if attempt == 0 else f"sim://?name={name}",
-                            StreamOptions(resume_from_line=resume, z_unmoved=True, **opts), progress=False)
+                            StreamOptions(resume_from_line=resume, z_unmoved=True, log=a.log, **opts),
+                            progress=False)
         except JobFailed as e:
             runs.append((time.monotonic() - t_run, f"failed: {e.reason} -> resume at {e.resume_from_line} "
                                                  f"(board reset: {e.board_reset})"))
             resume = e.resume_from_line
             continue
-        fw = REGISTRY[name]
-        if report.preamble:
-            preambles[fw.session] = report.preamble
         runs.append((time.monotonic() - t_run,
                      f"done from line {report.resumed_from or 1} (board reset: {report.board_reset}, "
                      f"skipped {report.skipped}, preamble {len(report.preamble)} lines; "
@@ -148,8 +176,9 @@ def main(argv=None) -> int:
         # what the resumes cost apart from the link: the boot waits and the preamble's heating
         spent_waiting = (len(runs) - 1) * a.boot_wait
         pre_s = 0.0
-        for s, pre in preambles.items():
-            ent = [e for e in fw.executed if e.session == s and e.known and e.text in pre]
+        for s, link in enumerate(_links):     # the preambles' time: heating, homing
+            pre = {l.n for l in link.history.values() if l.kind == "pre"}
+            ent = [e for e in fw.executed if e.session == s and e.n in pre]
             if ent:
                 pre_s += (ent[-1].t - ent[0].t) / speed
         print(f"  of which reconnect waits {spent_waiting:.1f} s, preambles (re-heating, homing) "
@@ -160,9 +189,10 @@ def main(argv=None) -> int:
     print(f"faults seen: {stats['line_errors']} line errors, {stats['oks_dropped']} oks lost, "
           f"{fw.resets} reset(s) ({len(fw.lost)} executed commands undone), "
           f"{fw.session + 1} openings of the port")
-    in_order, dup, missing = judge(fw, texts, preambles)
-    verdict = "yes" if (dup, missing) == (0, 0) else "NO"
-    print(f"exactly once: {verdict} ({in_order} of {n} in order, {dup} repeated, {missing} missing)")
+    in_order, dup, missing, bad = judge(fw, texts, _links)
+    verdict = "yes" if (dup, missing, bad) == (0, 0, None) else "NO"
+    print(f"exactly once: {verdict} ({in_order} of {n} in order, {dup} repeated, {missing} missing"
+          + (f"; first out of place: line {bad}" if bad else "") + ")")
     link = t_faults - spent_waiting - pre_s
     print(f"time: {t_faults:.1f} s with the faults vs {t_clean:.1f} s clean: "
           f"{100 * (t_faults / t_clean - 1):+.1f}%; without the reconnect waits and preambles "

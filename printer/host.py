@@ -173,7 +173,7 @@ def stream(lines: Sequence[str], port: str, options: StreamOptions = StreamOptio
         link = Link(ser, fast=options.fast, timeout=options.timeout, transcript=transcript,
                     listener=shown)
         board = link.connect(boot_wait=BOOT_WAIT)
-        first, preamble, skipped = start, (), 0
+        first, preamble, skipped, state = start, (), 0, None
         if start > 1:
             # the board's own line counter says what it took if it did not reset
             temps = {} if board.reset else link.query_temps()
@@ -184,9 +184,9 @@ def stream(lines: Sequence[str], port: str, options: StreamOptions = StreamOptio
                 raise
             transcript.event(plan.note + (f"; preamble: {list(plan.preamble)}" if plan.preamble else ""))
             shown.on_note(plan.note)
-            first, preamble, skipped = plan.first, plan.preamble, plan.skipped
+            first, preamble, skipped, state = plan.first, plan.preamble, plan.skipped, plan.state
             shown.start = min(first, len(job)) - 1
-        stats = link.stream(job, first - 1, preamble=preamble)
+        stats = link.stream(job, first - 1, preamble=preamble, state=state)
         shown.finish()
         return StreamReport(max(0, len(job) - first + 1), time.monotonic() - t0, stats.resends,
                             stats.recoveries, tuple(stats.anomalies), board_reset=board.reset,

@@ -34,7 +34,7 @@ from serial.serialutil import SerialException, SerialTimeoutException
 
 from .gcode import Job
 from .log import Transcript
-from .motion import Motion, PlannerModel, motions
+from .motion import Motion, PlannerModel, State, motions
 from .protocol import (Echo, Fatal, FirmwareError, LineError, Noise, Ok, Resend,
                        Start, Temps, Unknown, fence_line, fence_token, frame, parse_response,
                        probe_line)
@@ -43,6 +43,8 @@ READ_SLICE = 0.02        # port read timeout: how often the loop checks its cloc
 FINE_SLICE = 0.002       # ... while a deadline is nearer than READ_SLICE (an ok is due)
 FAST_WINDOW = 2          # lines in flight in fast mode (see docs: why 2)
 RX_BUDGET = 127          # Marlin RX_BUFFER_SIZE 128, minus one
+DRAIN_AFTER = 38         # bytes of Marlin's shortest refusal ("Error:checksum mismatch, Last
+                         # Line: 0"): an AVR board drains its RX buffer only once it is out
 POLL_FILL = "M105"       # harmless filler / temperature poll
 POLL_EVERY = 300         # a numbered M105 before command lines 1, 301, 601, ...
 COUNTER_PROBE = 99_999_999   # probe number above any line counter: asks a board where it is
@@ -187,6 +189,7 @@ class Link:
         self._quiet_since = clock()    # last meaningful line received or line sent
         self._heard = clock()          # last meaningful line received
         self._alive = clock()          # last line from a running firmware (not its boot)
+        self._waiting: tuple | None = None  # (line, its sending, last life, longest silence)
         self._prev = None              # what the next "ok" belongs to (see _on_ok)
         self._last_error: LineError | None = None
         self._token = 0
@@ -216,7 +219,8 @@ class Link:
         self._resend_at = 0.0
         self._acked_sent = 0.0         # when the line acknowledged last was sent
         self._counter: int | None = None   # the firmware's line counter, when known for sure
-        self._pre: deque[str] = deque()
+        self._first_n = 1              # the lowest number this run streams with
+        self._pre: deque[tuple[str, Motion]] = deque()   # the resume preamble, to send first
         self.board: Board | None = None
 
     # ================================================================== I/O
@@ -287,6 +291,7 @@ class Link:
         self._quiet_since = self._heard = self.clock()
         if not isinstance(r, Start):
             self._alive = self._heard
+            self._on_life(self._heard)
         if isinstance(r, Fatal):
             self._halt(r.text)
         temps = r.temps if isinstance(r, (Temps, Ok)) and r.temps else None
@@ -412,6 +417,7 @@ class Link:
             raise NotResponding("the printer did not take M110 (renumbering for the resumed job)")
         self.log.event(f"renumbered: the next line is N{base + 1}")
         self._counter = base
+        self._first_n = base + 1
         self.next_n = self.send_ptr = base + 1
         self.max_sent = self.wire_done = base
 
@@ -464,7 +470,9 @@ class Link:
                     self.stats.timeouts += 1
                     self._stale_fences |= mine
                     raise NotResponding("the printer stopped responding")
-                self._prev = None
+                # (self._prev stays: the ok right behind a Resend or an echo can be later
+                # than the back-off -- a busy host, a slow USB bridge -- and taken for a
+                # command's it would make the host fill a line that never ran)
                 # Back off so a firmware that is merely slow (a full queue, long
                 # moves) is not flooded; its RX buffer holds 128 bytes.
                 if w.resend is None:
@@ -498,7 +506,7 @@ class Link:
                 else:
                     self._prev = ("unknown", r.command)
             elif isinstance(r, Ok):
-                prev, self._prev = self._prev, None
+                prev = self._ok_owner(r)
                 if prev in ("resend", "fence"):
                     continue
                 if isinstance(prev, tuple):
@@ -535,6 +543,9 @@ class Link:
         if fw_last > self.max_sent:
             raise LinkError(f"the printer expects line {w.resend} but only {self.max_sent} were sent "
                             "(was it reset, or is another program talking to it?)")
+        if w.resend < self._first_n:
+            raise LinkError(f"the printer asks for line N{w.resend}, before this run's first line "
+                            f"N{self._first_n} (was it reset, or is another program talking to it?)")
 
         # Lines the firmware accepted have run or will: they are done, ok or not.
         accepted = [self.history[k] for k in range(self.wire_done + 1, fw_last + 1)
@@ -614,8 +625,7 @@ class Link:
         n = self.next_n
         motion = None
         if self._pre:                  # the resume preamble, numbered just below the job
-            text, job, kind = self._pre.popleft(), None, "pre"
-            motion = Motion(None, waits=True)   # heating, homing: no estimate of its own
+            (text, motion), job, kind = self._pre.popleft(), None, "pre"
         elif self._job_ptr < len(self.job.commands):
             line_no = self._job_ptr + 1
             if slot_before(line_no) and n == wire_number(line_no) - 1:
@@ -651,6 +661,8 @@ class Link:
             size = len(line.framed) + 1
             if self.inflight and self.inflight_bytes + size > self.rx_budget:
                 return
+            if self._drain_could_cut(line):
+                return                 # wait for the answer to the line ahead
             self._write(line.framed.decode("latin-1"))
             line.t_sent = self.clock()
             line.tx_end = self._tx_free
@@ -660,6 +672,21 @@ class Link:
             self.inflight_bytes += size
             self.send_ptr += 1
             self.max_sent = max(self.max_sent, line.n)
+
+    def _drain_could_cut(self, line: WireLine) -> bool:
+        """Fast mode: whether ``line``, written now behind the last line in flight, could
+        be cut right after its ``N<n> `` by the drain that follows a refusal of that line
+        -- the one cut that leaves a command to run (docs/printer.md: case 2).
+
+        The drain comes no sooner than DRAIN_AFTER byte times after the line ahead has
+        arrived.  Written back to back (the wire still busy with it) the number is in
+        by then; written late -- a host that read the last ok late -- it may not be."""
+        if not self.inflight or not self._byte_time:
+            return False
+        ahead = self.inflight[-1]
+        prefix = len(f"N{line.n} ") + 1
+        number_in = max(self.clock(), self._tx_free) + prefix * self._byte_time
+        return number_in >= ahead.tx_end + DRAIN_AFTER * self._byte_time
 
     def _ack(self, line: WireLine) -> None:
         try:
@@ -685,8 +712,17 @@ class Link:
             self.done_upto += 1
         self.listener.on_line_done(line.job)
 
-    def _on_ok(self, r: Ok) -> None:
+    def _ok_owner(self, r: Ok):
+        """What the line before this ok said it answers ("resend", "fence", ("unknown",
+        text)), consumed; None: a command's ok.
+
+        ADVANCED_OK's "ok N<n>" always answers line n: Marlin's own ok after a Resend,
+        a fence echo or an unknown-command echo is a plain one, so that one was lost."""
         prev, self._prev = self._prev, None
+        return None if r.n is not None else prev
+
+    def _on_ok(self, r: Ok) -> None:
+        prev = self._ok_owner(r)
         now = self.clock()
         last_ok, self._last_ok_t = self._last_ok_t, now
         if prev == "resend":
@@ -765,10 +801,12 @@ class Link:
         elif not isinstance(r, Noise):
             self._prev = None
 
-    def stream(self, job: Job, start: int = 0, preamble=()) -> Stats:
+    def stream(self, job: Job, start: int = 0, preamble=(), state: State | None = None) -> Stats:
         """Send job.commands[start:]; returns when the firmware took all of them.
 
-        ``preamble``: host lines sent first (a resume's re-heat and re-homing).
+        ``preamble``: host lines sent first (a resume's re-heat and re-homing);
+        ``state``: the job's state before line ``start`` if the caller knows it (the
+        resume plan does): the timing then follows the job from there, not from line 1.
         Unless this continues where connect() left the numbering (a job from
         line 1), the firmware is renumbered first so that every job line gets
         its wire_number."""
@@ -777,10 +815,13 @@ class Link:
         self._job_ptr = start
         self._job_done = [i < start for i in range(len(job.commands))]
         self.done_upto = start
-        self._pre = deque(preamble)
+        # the preamble's own timing: its heating and homing have none, but its M140,
+        # G92, G90 ... answer at once, and a lost ok there must not cost the --timeout
+        preamble = list(preamble)
+        self._pre = deque(zip(preamble, motions(preamble)))
         if start >= len(job.commands) and not self._pre:
             return self.stats          # a board that ran on had every line already
-        self.motions = motions(c.text for c in job.commands)
+        self.motions = motions((c.text for c in job.commands), start, state)
         first = start + 1
         base = wire_number(first) - 1 - slot_before(first) - len(self._pre)
         if base != self._counter:
@@ -806,10 +847,19 @@ class Link:
                 else:
                     self.stats.timeouts += 1
                 if self._await_clear and not self.inflight:
-                    self._await_clear = False   # the ok after Resend was lost
-                    self._prev = None
+                    self._await_clear = False
+                    if overdue:
+                        # the ok behind the Resend is late or lost: a fence settles which
+                        # (re-sending now could take that ok for the re-sent line's)
+                        self._recover("the ok after a Resend is overdue", expect=self.send_ptr,
+                                      early=True, backoff=min(0.25, max(0.02, 4 * self._rto())))
+                    else:
+                        self._prev = None       # the ok after Resend was lost
                     continue
-                self._prev = None
+                if not overdue:
+                    self._prev = None           # a stale "what the next ok belongs to"
+                # (overdue: keep it -- an echo's or a Resend's ok may be a hair behind it,
+                # and the sync must not take it for a command that ran unnumbered)
                 if overdue:
                     waited = self.clock() - self.inflight[0].t_sent
                     self._recover(f"no ok within {1000 * waited:.0f} ms: more than the printer's "
@@ -860,11 +910,40 @@ class Link:
             return self.model.room_at(t0)
         return t0
 
+    def _on_life(self, now: float) -> None:
+        """Track the printer's own reports while the head is a wait of unknown length.
+
+        During M109/M190 Marlin reports temperatures every second, and any blocking
+        command sends busy keepalives: their rhythm is the only clock such a wait has.
+        When they stop, the wait ended; if no ok came, it was lost.  The rhythm is
+        measured from the line's (last) sending: the wait starts when it arrives."""
+        head = self.inflight[0] if self.inflight else None
+        if head is None or self._expected_ok(head, head.t_sent) is not None:
+            self._waiting = None
+            return
+        _, sent, last, gap = self._wait_of(head) or (head, head.t_sent, head.t_sent, 0.0)
+        self._waiting = (head, sent, now, max(gap, now - last))
+
+    def _wait_of(self, head: WireLine) -> tuple | None:
+        w = self._waiting
+        return w if w is not None and w[0] is head and w[1] == head.t_sent else None
+
+    def _reports_deadline(self, head: WireLine) -> float | None:
+        """When a wait of unknown length has been silent for longer than twice the longest
+        silence between its reports (None: it has shown no rhythm yet)."""
+        w = self._wait_of(head)
+        if w is None or not w[3]:
+            return None
+        _, _, last, gap = w
+        return last + 2 * gap + self._rto()
+
     def _ok_deadline(self) -> float | None:
         if self.inflight:
             head = self.inflight[0]
             expected = self._expected_ok(head, max(head.t_sent, self._last_ok_t))
-            return None if expected is None else expected + self._rto()
+            if expected is None:
+                return self._reports_deadline(head)
+            return expected + self._rto()
         if self._await_clear:
             return self._resend_at + self._rto()   # the ok right behind a Resend
         return None

@@ -63,8 +63,8 @@ class State:
 class Machine:
     """Follows a job command by command (mutable: one pass over 100k lines must be quick)."""
 
-    def __init__(self):
-        s = State()
+    def __init__(self, state: State | None = None):
+        s = state or State()
         self.__dict__.update({f: getattr(s, f) for f in State.__dataclass_fields__})
 
     def state(self) -> State:
@@ -78,9 +78,9 @@ class Machine:
             return INSTANT
         letter, code = m.group(1), int(m.group(2))
         w: dict[str, float | None] = {}
-        for word in _WORD.finditer(t, m.end()):
-            v = word.group(2)
-            w.setdefault(word.group(1), float(v) if v not in (None, "", "+", "-") else None)
+        for k, v in _WORD.findall(t, m.end()):       # (findall: a third faster than finditer)
+            if k not in w:                              # the first of a repeated word counts
+                w[k] = float(v) if v else None          # (the pattern's number has digits)
         if letter == "G" and code in (0, 1, 2, 3):
             return self._move(code, w)
         key = (letter, code)
@@ -174,10 +174,18 @@ def _arc_length(dx: float, dy: float, dz: float, w: dict, code: int) -> float:
     return math.hypot(r * sweep, dz)
 
 
-def motions(texts) -> list[Motion]:
-    """One Motion per command, in order."""
-    m = Machine()
-    return [m.apply(t) for t in texts]
+def motions(texts, start: int = 0, state: State | None = None) -> list[Motion]:
+    """One Motion per command, in order.
+
+    ``state``: the state before ``texts[start]`` (state_before's, known already to a
+    resume): only the commands from there on are followed, the earlier ones are
+    INSTANT -- they are not sent.  On a 100k-line job a pass costs a second."""
+    if state is None:
+        m = Machine()
+        return [m.apply(t) for t in texts]
+    m = Machine(state)
+    texts = list(texts)
+    return [INSTANT] * start + [m.apply(t) for t in texts[start:]]
 
 
 def state_before(texts, index: int) -> State:

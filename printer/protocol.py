@@ -130,7 +130,11 @@ class Noise:
 
 Response = Ok | Resend | LineError | Fatal | FirmwareError | Busy | Unknown | Echo | Temps | Start | Noise
 
-_RESEND = re.compile(r"^(?:Resend|rs)\s*:?\s*N?\s*(\d+)", re.IGNORECASE)
+# Whole lines only: garbage that happens to start "rs1..." or "ok ..." is not an answer.
+# The host trusts an ok or a Resend (a forged ok makes it believe a line was taken),
+# so it takes only what Marlin prints.
+_RESEND = re.compile(r"^(?:Resend|rs)\s*:?\s*N?\s*(\d+)\s*$", re.IGNORECASE)
+_OK_FIELD = re.compile(r"^[NPB]-?\d+$")
 _LAST_LINE = re.compile(r"Last Line:\s*(-?\d+)")
 _TEMP = re.compile(r"(?<![A-Za-z@])(T\d?|B|C|P|A|R):\s*(-?\d+(?:\.\d*)?)(?:\s*/\s*(-?\d+(?:\.\d*)?))?")
 _ADV_N = re.compile(r"\bN(-?\d+)")
@@ -203,6 +207,8 @@ def parse_response(line: str) -> Response:
         temps = parse_temperatures(rest) if "T:" in rest else None
         if temps:
             return Ok(temps=temps)
+        if not all(_OK_FIELD.match(f) for f in rest.split()):
+            return Noise(s)
         n = _ADV_N.search(rest)
         p = _ADV_P.search(rest)
         b = _ADV_B.search(rest)

@@ -42,6 +42,7 @@ class ResumePlan:
     board_reset: bool           # the board had reset (its planner, position, heaters lost)
     skipped: int                # lines from ``start`` on that the running board already had
     note: str                   # what the host does, for the user
+    state: State | None = None  # the job's state before ``first`` (None: nothing to send)
 
 
 def _num(v: float) -> str:
@@ -133,15 +134,15 @@ def plan_resume(job: Job, start: int, board: Board, temps: dict, z_unmoved: bool
         where = f"resuming at line {first} of {total} (file line {job.commands[first - 1].source_line})"
         if _heaters_hold(temps, state):
             return ResumePlan(first, (), False, skipped,
-                              f"{where}: the printer did not reset ({held}); continuing as it is")
+                              f"{where}: the printer did not reset ({held}); continuing as it is", state)
         why = "the printer did not reset, but its heaters are off (stopped with Ctrl-C, or by another program?)"
         pre = preamble(state, z_unmoved, start=start, why=why)
-        return ResumePlan(first, tuple(pre), False, skipped, f"{where}: {why}; {_says(state, pre)}")
+        return ResumePlan(first, tuple(pre), False, skipped, f"{where}: {why}; {_says(state, pre)}", state)
     state = state_before(texts, start - 1)
     why = "the printer has reset (its planner, position and heaters were lost)"
     pre = preamble(state, z_unmoved, start=start, why=why)
     where = f"resuming at line {start} of {total} (file line {job.commands[start - 1].source_line})"
-    return ResumePlan(start, tuple(pre), True, 0, f"{where}: {why}; {_says(state, pre)}")
+    return ResumePlan(start, tuple(pre), True, 0, f"{where}: {why}; {_says(state, pre)}", state)
 
 
 def _says(state: State, pre: list[str]) -> str:

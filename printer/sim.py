@@ -175,7 +175,8 @@ class Firmware:
         self._ep = bytearray()           # the emergency parser's current line
         self.heat_break = False          # M108 arrived during a heating wait
         self.stats = {"lines": 0, "line_errors": 0, "unnumbered": 0, "rx_overflow": 0,
-                      "received_after_halt": 0, "oks_dropped": 0}
+                      "received_after_halt": 0, "oks_dropped": 0, "drained": 0}
+        self.drained: list[bytes] = []   # what each RX drain threw away (when anything)
         self.halted = False
         self.vanish_at: float | None = None   # disconnect: real time the port disappears
         self.dead = False
@@ -202,9 +203,12 @@ class Firmware:
     # ---------------------------------------------------------------- output
     def emit(self, line: str) -> None:
         if self.cfg.noise and self.rng.random() < self.cfg.noise:
+            # garbage, never a protocol line: the host's assumption is that lines may be
+            # lost on the way back, not forged into an ok or a Resend (a random "rs1..."
+            # or "ok" would be: 1 in 10,000 of these was, before the '#')
             junk = bytes(self.rng.choice(b"abcdefghijklmnopqrstuvwxyz0123456789 #$%&\x80\xfe\xff")
                          for _ in range(self.rng.randint(1, 20)))
-            self._send(b"\xfe" + junk + b"\n")
+            self._send(b"\xfe#" + junk + b"\n")
         if line.startswith("ok") and self.cfg.drop_ok and self.rng.random() < self.cfg.drop_ok:
             self.stats["oks_dropped"] += 1
             return
@@ -282,6 +286,11 @@ class Firmware:
             if now < self.busy_until:
                 return self.busy_until
             if self.pending_drain:
+                # bytes that had arrived behind the refused line: a host that keeps one
+                # line in flight never has a job line there (the tests check it)
+                if self.rx:
+                    self.stats["drained"] += len(self.rx)
+                    self.drained.append(bytes(self.rx))
                 self.rx.clear()              # while (read_serial() != -1);
                 self.pending_drain = False
                 self.emit(f"Resend: {self.last_N + 1}")

@@ -56,6 +56,14 @@ def test_resend_variants(line, n):
     assert parse_response(line) == Resend(n)
 
 
+@pytest.mark.parametrize("line", ["rs1x7&", "rs 4 #kq", "resend 30 fe", "ok 7#k", "ok q", "ok N12 P1 zz"])
+def test_garbage_that_starts_like_an_answer_is_noise(line):
+    """Garbage on the way back may begin with "ok" or "rs" (the simulator's did, 1 line in
+    10,000).  The host trusts an ok (that a line was taken) and a Resend (where the
+    firmware is), so only Marlin's whole forms count: a forged one could lose a line."""
+    assert isinstance(parse_response(line), Noise)
+
+
 @pytest.mark.parametrize("line,kind,last", [
     ("Error:checksum mismatch, Last Line: 41", "checksum", 41),
     ("Error:Line Number is not Last Line Number+1, Last Line: 41", "line_number", 41),

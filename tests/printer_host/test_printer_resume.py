@@ -110,7 +110,8 @@ def test_reset_loses_the_planner_and_the_resume_replays_exactly_that(job, fault,
         assert e.board_reset is True and e.reason.startswith("the printer restarted")
     assert e.resume_from_line == len(job_log(fw)) + 1 <= _acked(e)   # before the last acknowledged
     if lines is not job:                                     # up to 15 (a slow host may leave a gap)
-        assert 10 <= len(fw.lost) <= 15 and e.resume_from_line == _acked(e) + 1 - len(fw.lost)
+        lost = [x for x in fw.lost if x.known]               # a fence the host sent is not a job line
+        assert 10 <= len(lost) <= 15 and e.resume_from_line == _acked(e) + 1 - len(lost)
     report = _resume(lines, name, e.resume_from_line, z_unmoved=True)
     assert report.board_reset is True and report.resumed_from == e.resume_from_line
     assert "G28 X Y" in report.preamble and "G28" not in report.preamble   # Z is not homed
@@ -197,3 +198,15 @@ def test_a_board_that_had_every_line_gets_nothing(monkeypatch):
     report = _resume(lines, name, e.resume_from_line)
     assert (report.resumed_from, report.lines_sent, report.board_reset) == (5, 0, False)
     assert job_log(firmware(name)) == job_texts(lines)
+
+
+@pytest.mark.parametrize("start", [0, 1, 299, 1200])
+def test_a_resume_times_its_lines_from_the_state_it_knows(start):
+    """A resumed run follows the job's motion from the resume plan's state instead of
+    from line 1 again (a pass over a 100k-line job costs a second, each resume): the
+    timing of every line it sends is the same."""
+    from printer.motion import motions, state_before
+    texts = job_texts(synthetic_job(moves=1500, layers=8, seed=4))
+    full = motions(texts)
+    part = motions(texts, start, state_before(texts, start))
+    assert len(part) == len(full) and part[start:] == full[start:]

@@ -1,4 +1,6 @@
 """End-to-end streaming to the simulated Marlin: exactly once, in order, under faults."""
+import math
+import re
 import time
 
 import pytest
@@ -179,3 +181,206 @@ def test_early_probes_with_a_full_planner_run_nothing_twice():
     assert fw.stats["oks_dropped"] >= 2 and stats.early >= 1 and stats.timeouts == 0
     # the planner is full: most oks wait for a move; the host does not take that for a loss
     assert stats.late <= 0.05 * len(lines), stats
+
+
+class _LateOk:
+    """Port proxy for the printer's answers: the first ``count`` oks right after a
+    trigger reach the host ``delay`` s late (a slow USB bridge, a busy host), or only
+    when the host writes its next line (``delay=math.inf``: past any deadline, yet just
+    before the printer's answer to that line), or never (``delay=None``); every line
+    behind a late one waits for it (in order).  The trigger is a line received that
+    starts with ``after``, or a line the host wrote that contains ``after_sent`` (the
+    ok that answers it, in safe mode); only once the host wrote a line containing
+    ``armed_by`` (if given: the handshake's Resends and fences look alike).  The ok
+    after ``after_sent`` is the next one that starts with ``ok_sent`` (with ADVANCED_OK:
+    ``b"ok N<n> "``, the line's own, not a late fence's).  Job lines numbered in
+    ``spoil`` ({n: (index, byte)}) get a byte changed on the way out."""
+
+    def __init__(self, port, *, after=None, after_sent=None, ok_sent=b"ok", armed_by=None,
+                 delay=0.3, count=1, spoil=()):
+        self.port, self.after, self.after_sent, self.ok_sent = port, after, after_sent, ok_sent
+        self.armed_by, self.armed = armed_by, armed_by is None
+        self.delay, self.count, self.spoil = delay, count, dict(spoil)
+        self.raw = b""
+        self.queue: list[tuple[bytes, float]] = []   # (line, when it may be read)
+        self.hold = None                             # the next ok starting so is the one
+
+    def write(self, data):
+        self._pull()
+        self.queue = [(line, 0.0 if due == math.inf else due) for line, due in self.queue]
+        m = re.match(rb"N(\d+) ", data)
+        if m and int(m.group(1)) in self.spoil:
+            at, byte = self.spoil.pop(int(m.group(1)))
+            data = data[:at] + byte + data[at + 1:]
+        self.armed = self.armed or self.armed_by in data
+        if self.armed and self.count and self.hold is None and self.after_sent is not None \
+                and self.after_sent in data:
+            self.hold = self.ok_sent
+        return self.port.write(data)
+
+    def _pull(self):
+        if self.port.in_waiting:
+            self.raw += self.port.read(self.port.in_waiting)
+        while b"\n" in self.raw:
+            line, self.raw = self.raw.split(b"\n", 1)
+            if self.hold and line.startswith(self.hold):
+                self.hold, self.count = None, self.count - 1
+                if self.delay is None:
+                    continue                         # lost
+                self.queue.append((line + b"\n", time.monotonic() + self.delay))
+                continue
+            if self.armed and self.count and self.hold is None and self.after is not None \
+                    and line.startswith(self.after):
+                self.hold = b"ok"
+            self.queue.append((line + b"\n", 0.0))
+
+    def _ready(self) -> int:
+        """How many queued lines may be read now (in order: a late line holds back the rest)."""
+        now = time.monotonic()
+        return next((i for i, (_, due) in enumerate(self.queue) if due > now), len(self.queue))
+
+    @property
+    def in_waiting(self):
+        self._pull()
+        return sum(len(line) for line, _ in self.queue[:self._ready()])
+
+    def read(self, size=1):
+        end = time.monotonic() + (self.port.timeout or 0)
+        while True:
+            self._pull()
+            k = self._ready()
+            if k or time.monotonic() >= end:
+                break
+            time.sleep(0.0005)
+        out = b""
+        while k and (not out or len(out) + len(self.queue[0][0]) <= size):   # whole lines
+            out += self.queue.pop(0)[0]
+            k -= 1
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.port, name)
+
+
+def _stream_late(lines, *, start=0, preamble=(), timeout=2.0, sim=None, **late):
+    import serial
+    from printer.gcode import parse_job
+    name = fresh_name()
+    port = _LateOk(serial.serial_for_url(sim_url(name, **(sim or {}))), **late)
+    try:
+        link = Link(port, timeout=timeout)
+        link.connect(boot_wait=0.3, quiet=0.05)
+        stats = link.stream(parse_job(lines), start, preamble)
+    finally:
+        port.close()
+    return firmware(name), stats
+
+
+def test_an_echo_whose_ok_is_late_is_not_a_command_that_ran(job1500):
+    """Noise turns a line's N into J: Marlin echoes 'Unknown command: "J.."', then ok.
+    If that ok is later than the host's deadline and the recovery's first back-off,
+    the sync must still pair it with the echo (it used to count it as a command run
+    unnumbered and fill the line, which never ran: a gap)."""
+    lines = job1500[:120]
+    fw, stats = _stream_late(lines, after=b'echo:Unknown command: "J', spoil={60: (0, b"J")})
+    assert executed_texts(fw) == job_texts(lines) and stats.fills == 0
+
+
+def test_a_resend_whose_ok_is_late(job1500):
+    """A refused line's Resend is followed by ok; if that ok is late, the line is not
+    re-sent blind: the late ok would be taken for the re-sent line's, the host would run
+    one line ahead -- two lines at the printer in safe mode -- and the next refusal would
+    drain the line sent behind the refused one (or cut it: its tail could run).  The ok
+    comes when the host writes again: after its deadline, before the re-sent line's.
+    (Bytes take their time on the wire, so a line sent too early reaches the drain.)"""
+    lines = job1500[:120]
+    fw, stats = _stream_late(lines, after=b"Resend:", armed_by=b"N60 ", delay=math.inf,
+                             sim={"baud": 250000}, spoil={60: (-2, b"?"), 63: (-2, b"?")})
+    assert executed_texts(fw) == job_texts(lines) and stats.fills == 0
+    assert fw.stats["line_errors"] >= 2
+    # no job line was ever behind a refused one (a probe re-sent by a recovery's back-off
+    # may be: it is harmless by design)
+    assert not [d for d in fw.drained if re.search(rb"N\d+ [GM]", d)], fw.drained
+
+
+def test_a_lost_ok_in_the_resume_preamble_costs_milliseconds(job1500):
+    """A resume after a reset sends its preamble first (M140, M104, G92 ...).  Those
+    answer at once; a lost ok there used to cost the whole --timeout (the preamble had
+    no timing at all, as if every line were a heating wait)."""
+    lines = job1500[:200]
+    preamble = ["M140 S60", "M104 S210", "G92 E0", "G90"]
+    t0 = time.monotonic()
+    fw, stats = _stream_late(lines, start=150, preamble=preamble, timeout=3.0,
+                             after_sent=b"M104 S210", delay=None)
+    assert time.monotonic() - t0 < 2.5 and stats.timeouts == 0 and stats.early >= 1
+    assert executed_texts(fw) == preamble + job_texts(lines)[150:]
+
+
+def test_advanced_ok_names_its_line_when_the_fence_ok_is_lost(job1500):
+    """ADVANCED_OK: after a lost ok the recovery ends at its fence's echo; the fence's own
+    ok (a plain one) is lost too.  The next "ok N.." names its line: it must not be taken
+    for the fence's (the host then missed that line's ok and probed once more)."""
+    lines = job1500[:120]
+    adv = {"advanced_ok": 1}
+    lost = {"after_sent": b"N60 ", "ok_sent": b"ok N60 ", "delay": None}
+    fw, stats = _stream_late(lines, sim=adv, **lost)                           # a lost ok
+    assert stats.recoveries == 1
+    fw, stats = _stream_late(lines, sim=adv, **lost, count=2, armed_by=b"N60 ",
+                             after=b'echo:Unknown command: "M8888')            # ... and the fence's
+    assert executed_texts(fw) == job_texts(lines)
+    assert stats.recoveries == 1, stats
+
+
+@pytest.mark.parametrize("wait", [b"M190", b"M109"])
+def test_a_lost_ok_after_a_heating_wait_costs_seconds_of_reports_not_the_timeout(job1500, wait):
+    """M109/M190 take as long as the heaters need: the G-code says nothing of it.  But
+    while they wait Marlin reports temperatures every second; once those stop the wait
+    is over, and an ok that has not come by then was lost (it used to cost --timeout)."""
+    lines = job1500[:60]
+    t0 = time.monotonic()
+    fw, stats = _stream_late(lines, timeout=3.0, after_sent=wait, delay=None)
+    assert executed_texts(fw) == job_texts(lines)
+    assert stats.timeouts == 0 and stats.early >= 1 and time.monotonic() - t0 < 2.5
+
+
+class _Wire:
+    """A port that only records what the host writes (baud rate known, no answers)."""
+    baudrate, timeout, in_waiting = 250000, 0.02, 0
+
+    def __init__(self):
+        self.sent = []
+
+    def write(self, data):
+        self.sent.append(data)
+        return len(data)
+
+    def read(self, size=1):
+        return b""
+
+
+def test_fast_mode_does_not_send_a_line_late_behind_one_that_may_be_refused(job1500):
+    """Fast mode keeps two lines in flight.  If the line ahead is refused, Marlin drains
+    what has arrived behind it once its Error line is out; a line written right behind
+    has its "N<n> " in by then.  One written late (the host read the last ok late: a
+    loaded machine, a slow USB bridge) may be cut just after it, and its command runs
+    unnumbered, out of order (the soak caught it).  Then the host waits for the answer."""
+    from printer.gcode import parse_job
+    from printer.motion import motions
+    t = [100.0]
+    port = _Wire()
+    link = Link(port, fast=True, clock=lambda: t[0])
+    link.job = parse_job(job1500)
+    link.motions = motions(c.text for c in link.job.commands)
+    link._job_done = [False] * len(link.job.commands)
+    link._fill_window()                       # N1 (the poll) and N2, back to back
+    assert len(port.sent) == 2
+    link._ack(link.inflight[0])               # N1's ok, read while N2 is still on the wire
+    link._fill_window()
+    assert len(port.sent) == 3                # N3 right behind N2
+    t[0] = link.inflight[-1].tx_end + 0.002   # N2's ok read late: N3's last byte is long in
+    link._ack(link.inflight[0])
+    link._fill_window()
+    assert len(port.sent) == 3                # N4 waits for N3's answer
+    link._ack(link.inflight[0])
+    link._fill_window()
+    assert len(port.sent) == 5                # then two in flight again
