@@ -14,7 +14,6 @@ from typing import Callable
 from .model import Part
 
 Progress = Callable[[str], None]
-VALIDATE_TOL_MM = 0.05
 
 
 def _quiet(_: str) -> None:
@@ -101,11 +100,11 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
         lap("solid")
         layers = slice_brep(part, profile, (float(lo[2]), float(hi[2])))
     else:
-        # The mesh only validates the solid and bounds it: the layers come from
-        # the surfaces themselves, so a coarse tolerance does.
-        lo, hi = checked_solid(part, VALIDATE_TOL_MM, progress).bbox
+        # No mesh: the layers come from the surfaces themselves, and the part
+        # reader has checked that they close (part_checks); the slicer bounds
+        # the solid from its own grids.  `export` still meshes and validates.
         lap("solid")
-        layers = slice_solid(part.solid_spec(), profile, (float(lo[2]), float(hi[2])))
+        layers = slice_solid(part.solid_spec(), profile)
     progress(f"slice: {len(layers)} layers of {profile.process.layer_height_mm:g} mm")
     lap("slice")
     plan = build_toolpaths(layers, profile, avoid=code_square(part))   # seams off the code

@@ -59,12 +59,13 @@ def made(tmp_path_factory):
     return out
 
 
-def _distance(solid, point) -> float:
-    """The distance from point to the solid's boundary (its shell: a solid
-    itself is at distance 0 from every point inside it)."""
-    ex = TopExp_Explorer(solid, TopAbs_SHELL)
+def _distance(shape, point) -> float:
+    """The distance from point to a face, or to a solid's boundary (its
+    shell: a solid itself is at distance 0 from every point inside it)."""
+    ex = TopExp_Explorer(shape, TopAbs_SHELL)
+    target = ex.Current() if ex.More() else shape
     dss = BRepExtrema_DistShapeShape(BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, point))).Vertex(),
-                                     ex.Current())
+                                     target)
     return dss.Value()
 
 
@@ -86,17 +87,28 @@ def test_the_embedded_step_is_the_solid_minus_its_grooves(made, case):
     want = enclosed(patch) - enclosed(middle)
     got = brep.volume(after.solid) - brep.volume(before.solid)
     assert want < -1.0 and got == pytest.approx(want, rel=1e-4)
-    # away from the code, the solid is the original: points of every other
-    # face, and of the code's face outside the grooved patch, stay on it (1 um)
-    v, f, src_face = brep.triangles(after, 0.2)     # sample points: a coarse mesh does
+    # away from the code, the solid is the original: points of every face but
+    # the code's (a mesh of the original: no grooves to mesh) lie on the new
+    # solid's boundary within 1 um
+    v, f, src_face = brep.triangles(before, 0.5)
     rng = np.random.default_rng(3)
-    away = np.flatnonzero(np.isin(np.arange(len(v)), f[src_face != grooved].ravel()))
+    away = np.unique(f[src_face != code_face].ravel())
     for p in v[rng.choice(away, 60, replace=False)]:
-        assert _distance(before.solid, p) <= 1e-3
-    # and the grooves are where the code is: some points of the grooved face lie
-    # deeper than a module below the original
-    inside = np.unique(f[src_face == grooved].ravel())
-    depth = max(_distance(before.solid, p) for p in v[rng.choice(inside, 60, replace=False)])
+        assert _distance(after.solid, p) <= 1e-3
+    # ... and so do points of the code's face outside the grooved patch
+    (a0, a1), (b0, b1) = orig.domain
+    uu, vv = rng.uniform(a0, a1, 400), rng.uniform(b0, b1, 400)
+    keep = ~((uu >= ua) & (uu <= uf) & (vv >= vg) & (vv <= vl))
+    face = before.faces[code_face]
+    outside = [p for p in orig.evaluate(uu[keep], vv[keep])[:60] if _distance(face, p) <= 1e-9]
+    assert len(outside) >= 10                                # inside the face's trims
+    for p in outside:
+        assert _distance(after.solid, p) <= 1e-3
+    # and the grooves are where the code is: points of the grooved patch lie
+    # deeper than a module below the original face
+    u = rng.uniform(ua, uf, 200)
+    w = rng.uniform(vg, vl, 200)
+    depth = max(_distance(before.solid, p) for p in patch.evaluate(u, w))
     assert depth > part.qr.embedded.module_mm
 
 

@@ -15,13 +15,21 @@ from .planes import layer_planes, mid_heights
 from .section import Slicer
 
 
-def slice_solid(spec: SolidSpec, profile, z_range: tuple[float, float]) -> list[Layer]:
-    """The layers of the solid between z_range = (bottom, top) (its bounds),
-    in the solid's coordinates: layer k spans planes[k] above the bottom."""
+def slice_solid(spec: SolidSpec, profile, z_range: tuple[float, float] | None = None) -> list[Layer]:
+    """The layers of the solid between z_range = (bottom, top), by default
+    its own bounds, in the solid's coordinates: layer k spans planes[k]
+    above the bottom.
+
+    The bounds come from the slicer's grids (every knot line and the lines
+    through the surfaces' critical points: within the grid tolerance of the
+    true extremes, closer than a tessellation's vertices) and, for a slab,
+    its base."""
+    slicer = Slicer(spec, profile.process.chord_tol_mm)
+    if z_range is None:
+        z_range = (spec.base_z if spec.kind == "slab" else slicer.zmin, slicer.zmax)
     lo, hi = (float(z) for z in z_range)
     planes = layer_planes(profile, hi - lo)
     zs = lo + np.asarray(mid_heights(planes))
     # one process: the surface kernels run on every core already (numba's
     # prange), and a fork after their threads started is not safe
-    regions = Slicer(spec, profile.process.chord_tol_mm).sections(zs)
-    return make_layers(planes, regions, z0=lo)
+    return make_layers(planes, slicer.sections(zs), z0=lo)

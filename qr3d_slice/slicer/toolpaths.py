@@ -28,6 +28,7 @@ the outer walls' centrelines, else along the region's edge
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
@@ -200,6 +201,40 @@ def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
     return LayerToolpaths(number, layer.z, layer.height, tuple(moves), region), pos
 
 
+RUN_LAYERS = 24     # layers a worker builds in a row (see build_toolpaths)
+
+
+@dataclass(frozen=True)
+class _Runs:
+    """What every run of layers needs (reaches the workers by the fork)."""
+    layers: Sequence[Layer]
+    perims: list
+    split: list
+    regions: list
+    profile: object
+    skirt: Sequence[Road]
+    seam_at: np.ndarray
+    avoid: MultiPolygon | None
+
+
+def _build_run(job: _Runs, run) -> list[LayerToolpaths]:
+    """Layers a .. b-1, in order, from `start`."""
+    a, b, pos = run
+    seam_at, out = job.seam_at, []
+    for i in range(a, b):
+        solid, sparse = job.split[i]
+        lt, pos = build_layer(job.layers[i], job.perims[i], solid, sparse, job.profile, pos,
+                              number=i, region=job.regions[i],
+                              extra_first=job.skirt if i == 0 else (), seam_at=seam_at,
+                              avoid=job.avoid)
+        out.append(lt)
+        # the next layer's seams go behind this one's longest outer wall's
+        outer = [r for r in lt.roads if r.feature is Feature.WALL_OUTER]
+        if outer:
+            seam_at = max(outer, key=lambda r: r.length).start + (0.0, paths.SEAM_BEHIND)
+    return out
+
+
 def _region_perimeters(region: MultiPolygon, *, width: float, count: int) -> list[Perimeters]:
     """One layer's walls per island (a worker's task: see parallel.map_in_order)."""
     return [generate_perimeters(isl, width, count) for isl in polygons(region)]
@@ -240,16 +275,15 @@ def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None) -> PrintPla
                                   tuple(moves), raft_layer.footprint))
         pos = end
     skirt = build_skirt(first_region, profile, layers[0].height)
-    for i, layer in enumerate(layers):
-        solid, sparse = split[i]
-        lt, pos = build_layer(layer, perims[i], solid, sparse, profile, pos, number=i,
-                              region=regions[i], extra_first=skirt if i == 0 else (),
-                              seam_at=seam_at, avoid=avoid)
-        out.append(lt)
-        # the next layer's seams go behind this one's longest outer wall's
-        outer = [r for r in lt.roads if r.feature is Feature.WALL_OUTER]
-        if outer:
-            seam_at = max(outer, key=lambda r: r.length).start + (0.0, paths.SEAM_BEHIND)
+    # Runs of RUN_LAYERS layers over the pool: within a run each layer starts
+    # where the last ended and puts its seams behind the last's; a run starts
+    # as the part does (seams at the rear).  Fixed runs, not one per core, so
+    # the G-code is the same on every machine.
+    job = _Runs(layers, perims, split, regions, profile, skirt, seam_at, avoid)
+    runs = [(a, min(a + RUN_LAYERS, len(layers)), pos if a == 0 else seam_at)
+            for a in range(0, len(layers), RUN_LAYERS)]
+    for run in map_in_order(_build_run, runs, shared=job, min_items=2):
+        out.extend(run)
     zmax = max(layer.z for layer in layers)
     return PrintPlan(layers=tuple(out), part_bounds=(x0, y0, z0, x1, y1, zmax),
                      raft_height=raft_height(profile))
