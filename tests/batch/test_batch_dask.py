@@ -32,7 +32,10 @@ def _wait(cond, timeout, what):
 def test_a_killed_worker_loses_no_row_and_doubles_none(part, fast, tmp_path):
     sched_file = tmp_path / "scheduler.json"
     procs = []
-    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # every process starts outside the repository: `python -m qr3d_slice` from
+    # its top would import the source tree, not the installed package (whose
+    # bundled profiles are package data)
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
     try:
         procs.append(subprocess.Popen([*DASK, "--host", "127.0.0.1", "--port", "0",
                                        "--no-dashboard", "--scheduler-file", str(sched_file)],
@@ -54,7 +57,7 @@ def test_a_killed_worker_loses_no_row_and_doubles_none(part, fast, tmp_path):
         batch = subprocess.Popen([sys.executable, "-m", "qr3d_slice", "batch", str(part),
                                   "--data", str(data), "-o", str(out), "--scheduler", address,
                                   *fast], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 text=True)
+                                 text=True, cwd=tmp_path)
         procs.append(batch)
 
         # kill w0 while it is making a code (a task is processing on it)
