@@ -13,7 +13,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
-from typing import Callable, Iterable, Sequence, TypeVar
+from typing import Callable, Sequence, TypeVar
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -70,12 +70,3 @@ def map_in_order(fn: Callable[..., R], items: Sequence[T], *, shared=None,
     finally:
         _TASK = ()
 
-
-def chunks(items: Sequence[T], n: int) -> Iterable[Sequence[T]]:
-    """items in n nearly equal consecutive runs."""
-    k, r = divmod(len(items), n)
-    start = 0
-    for i in range(n):
-        end = start + k + (1 if i < r else 0)
-        yield items[start:end]
-        start = end

@@ -28,11 +28,6 @@ def test_map_keeps_the_order_and_reaches_the_workers():
     assert parallel.map_in_order(_square, [], jobs=2) == []
 
 
-def test_chunks_cover_the_items_in_order():
-    runs = list(parallel.chunks(list(range(10)), 3))
-    assert [len(r) for r in runs] == [4, 3, 3] and sum(runs, []) == list(range(10))
-
-
 def _worker_pids(_):
     return os.getpid()
 
