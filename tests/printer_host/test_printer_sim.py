@@ -34,18 +34,14 @@ def _lines(s, wait=0.15):
 
 def test_boot_banner_and_registry():
     name = fresh_name("s")
-    s = serial.serial_for_url(sim_url(name), timeout=0.05)
-    try:
+    with serial.serial_for_url(sim_url(name), timeout=0.05) as s:
         out = _read_until(s, b"SD init fail\n")
         assert b"start\n" in out and b"echo:Marlin 2.1" in out
         assert s.firmware is printer.protocol_sim.REGISTRY[name]
-    finally:
-        s.close()
 
 
 def test_line_protocol():
-    s = _open()
-    try:
+    with _open() as s:
         s.write(b"N0 M110 N0*125\n")
         assert _lines(s) == ["ok"]
         s.write(b"N1 G28*19\n")                          # right is *18
@@ -63,13 +59,10 @@ def test_line_protocol():
         assert _lines(s)[0].startswith("ok T:")
         ex = s.firmware.executed
         assert [(e.n, e.text) for e in ex][:3] == [(0, "M110 N0"), (1, "G28"), (None, "G1 X5 F3000")]
-    finally:
-        s.close()
 
 
 def test_advanced_ok_and_case_insensitive_parser():
-    s = _open(advanced_ok=1)
-    try:
+    with _open(advanced_ok=1) as s:
         s.write(b"N0 M110 N0*125\n")
         assert _lines(s) == ["ok N0 P15 B3"]
         line = frame(1, "G1 X10 F6000")
@@ -77,13 +70,10 @@ def test_advanced_ok_and_case_insensitive_parser():
         assert _lines(s) == ["ok P14 B3"]
         assert s.firmware.executed[-1].n is None and s.firmware.executed[-1].text == "G1 X10 F6000"
         assert s.firmware.last_N == 0
-    finally:
-        s.close()
 
 
 def test_rx_drain_can_cut_a_line_and_its_tail_runs():
-    s = _open()
-    try:
+    with _open() as s:
         s.write(b"N0 M110 N0*125\n")
         _lines(s)
         # a refused line with the next line's "N2 " already in the RX buffer
@@ -93,40 +83,31 @@ def test_rx_drain_can_cut_a_line_and_its_tail_runs():
         out = _lines(s)
         assert out == ["Error:checksum mismatch, Last Line: 0", "Resend: 1", "ok", "ok"]
         assert s.firmware.executed[-1].n is None and s.firmware.executed[-1].text == "G1 X7 F3000"
-    finally:
-        s.close()
 
 
 def test_newer_marlin_drops_repeats_silently():
-    s = _open(dup_tolerant=1)
-    try:
+    with _open(dup_tolerant=1) as s:
         s.write(b"N0 M110 N0*125\n")                   # M110 sets the counter again when it runs
         assert _lines(s) == ["ok"]
         s.write(frame(1, "G28").encode() + b"\n")
         assert _lines(s) == ["ok"]
         s.write(frame(1, "G28").encode() + b"\n")
         assert _lines(s) == []
-    finally:
-        s.close()
 
 
 def test_heating_waits_report_temperatures():
-    s = _open(speed=200)
-    try:
+    with _open(speed=200) as s:
         s.write(b"M104 S215\nM109 S215\n")
         out = _read_until(s, b"ok\n", limit=5, count=2).decode().splitlines()
         reports = [l for l in out if l.startswith("T:")]
         assert len(reports) >= 5 and "/215.00" in reports[0]
         assert any("busy: processing" in l for l in out)
         assert abs(s.firmware.hotend.temp - 215) <= 1
-    finally:
-        s.close()
 
 
 def test_planner_and_queue_limit_oks():
     """16-block planner (15 usable) + 4-command queue: long moves are acked as they plan."""
-    s = _open(speed=1)
-    try:
+    with _open(speed=1) as s:
         for i in range(25):
             s.write(b"G1 X%d F60\n" % ((i + 1) % 2))   # 1 s each at speed 1
             time.sleep(0.005)
@@ -144,25 +125,19 @@ def test_planner_and_queue_limit_oks():
         s.write(b"G1 X0 F60\n" * 10)
         time.sleep(0.1)
         assert fw.stats["rx_overflow"] == 50 + 100 - 128
-    finally:
-        s.close()
 
 
 def test_byte_rate_emulation():
-    s = _open(baud=9600)                                 # 960 bytes/s
-    try:
+    with _open(baud=9600) as s:                                 # 960 bytes/s
         t0 = time.monotonic()
         s.write(b"M8888 Q1\n" * 10)                      # 90 bytes -> ~94 ms
         out = _read_until(s, b"ok\n", limit=3, count=10)
         # 90 bytes there, 10 x 31 bytes back, both at 960 bytes/s
         assert out.count(b"ok") == 10 and 0.35 < time.monotonic() - t0 < 1.5
-    finally:
-        s.close()
 
 
 def test_faults_disconnect_and_halt():
-    s = _open(disconnect_after=3)
-    try:
+    with _open(disconnect_after=3) as s:
         s.write(b"N0 M110 N0*125\n" + b"".join(frame(i, "G28").encode() + b"\n" for i in (1, 2, 3)))
         time.sleep(0.2)
         s.read(1000)
@@ -170,18 +145,13 @@ def test_faults_disconnect_and_halt():
             s.write(frame(4, "G28").encode() + b"\n")
         with pytest.raises(serial.SerialException):
             s.read(1)
-    finally:
-        s.close()
-    s = _open(runaway_after=2)
-    try:
+    with _open(runaway_after=2) as s:
         s.write(b"N0 M110 N0*125\n" + frame(1, "G28").encode() + b"\n")
         out = _lines(s, 0.2)
         assert out[-2:] == ["Error:Thermal Runaway, system stopped! Heater_ID: 0",
                             "Error:Printer halted. kill() called!"]
         s.write(frame(2, "G28").encode() + b"\n")
         assert _lines(s) == [] and s.firmware.stats["received_after_halt"] == 1
-    finally:
-        s.close()
 
 
 def test_close_stops_the_thread():
@@ -232,8 +202,7 @@ def test_progress_shows_raft_layers_apart():
 
 def test_drop_keeps_the_board_running_and_reopening_reaches_it():
     name = fresh_name("s")
-    s = serial.serial_for_url(sim_url(name, speed=1, drop_after=3), timeout=0.05)
-    try:
+    with serial.serial_for_url(sim_url(name, speed=1, drop_after=3), timeout=0.05) as s:
         _read_until(s, b"SD init fail\n")
         s.write(b"N0 M110 N0*125\n")
         assert _lines(s) == ["ok"]
@@ -245,23 +214,17 @@ def test_drop_keeps_the_board_running_and_reopening_reaches_it():
         assert out == ["ok"]
         with pytest.raises(serial.SerialException):
             s.write(b"M105\n")
-    finally:
-        s.close()
     fw = s.firmware
-    s = serial.serial_for_url(sim_url(name), timeout=0.05)     # the same board again
-    try:
+    with serial.serial_for_url(sim_url(name), timeout=0.05) as s:     # the same board again
         assert s.firmware is fw and fw.session == 1 and fw.resets == 0
         s.write(b"N99999999 M105*-1\n")                          # where is its counter?
         assert _lines(s, 0.3) == ["Error:Line Number is not Last Line Number+1, Last Line: 3",
                                   "Resend: 4", "ok"]
         assert [(e.n, e.session) for e in fw.executed] == [(0, 0), (1, 0), (2, 0), (3, 0)]
-    finally:
-        s.close()
 
 
 def test_reset_loses_the_planner_and_what_came_after_it():
-    s = _open(speed=1, reset_after=5, boot=0.05)
-    try:
+    with _open(speed=1, reset_after=5, boot=0.05) as s:
         s.write(b"N0 M110 N0*125\n")
         assert _lines(s) == ["ok"]
         s.write(frame(1, "M104 S200").encode() + b"\n")
@@ -276,14 +239,11 @@ def test_reset_loses_the_planner_and_what_came_after_it():
         assert [e.text for e in fw.executed] == ["M110 N0", "M104 S200"]
         assert [e.text for e in fw.lost] == ["G1 X5 F600", "M106 S255", "G1 X10 F600"]
         assert (fw.resets, fw.last_N, fw.hotend.target) == (1, 0, 0)
-    finally:
-        s.close()
 
 
 @pytest.mark.parametrize("parser", [True, False])
 def test_emergency_parser_ends_a_heating_wait(parser):
-    s = _open(speed=20, emergency_parser=int(parser))
-    try:
+    with _open(speed=20, emergency_parser=int(parser)) as s:
         s.write(b"M109 S200\n")
         time.sleep(0.2)
         s.write(b"M108\nM104 S0\n")
@@ -294,5 +254,3 @@ def test_emergency_parser_ends_a_heating_wait(parser):
             assert s.firmware.hotend.temp < 150               # the wait ended long before 200
         else:
             assert "ok" not in out and ran == [] and s.firmware.hotend.target == 200
-    finally:
-        s.close()
