@@ -21,6 +21,13 @@ material.flow`` mm of filament of diameter d.  Travels the planner marked
 at ``retract_speed_mm_s``) and lifted by ``process.z_hop_mm``; a combed
 travel passes its ``via`` points.
 
+Cooling: a layer the estimate says takes less than
+``material.min_layer_time_s`` is written again with its roads slowed by one
+factor (never below ``material.min_print_speed_mm_s``), so a small layer
+does not land on plastic still soft from the last.  Progress: with
+``printer.progress_m73``, ``M73 P<percent> R<minutes left>`` after each
+layer's ``G92 E0`` and ``M73 P100 R0`` at the end, for the printer's display.
+
 Placement: the plan is in the part's XY and the stack's Z (part bottom at
 0, raft below).  ``place`` centres the part's XY bounding box on the bed
 and puts the part's bottom at the raft's top + gap (on the bed without a
@@ -153,10 +160,23 @@ class _Emitter:
         self.retracted = False
         self.feed = None
         self.rows: list[tuple[float, float, float, float, float]] = []  # target X Y Z E, feed mm/s
+        self.printing: list[bool] = []   # per row: a road's move (slowed for cooling)
+        self.slow = 1.0                  # road speed factor for the layer being written
         self.ext_min = np.full(3, np.inf)
         self.ext_max = np.full(3, -np.inf)
         d = profile.printer.filament_mm
         self.e_per_mm3 = profile.material.flow / (math.pi * d * d / 4)
+
+    def mark(self) -> tuple:
+        """The state before a layer, to write it again more slowly."""
+        return (len(self.lines), len(self.rows), list(self.pos), self.e, self.e_base,
+                self.filament, self.retracted, self.feed, self.ext_min.copy(), self.ext_max.copy())
+
+    def rewind(self, mark: tuple) -> None:
+        (n_lines, n_rows, pos, self.e, self.e_base, self.filament, self.retracted,
+         self.feed, ext_min, ext_max) = mark
+        self.pos, self.ext_min, self.ext_max = list(pos), ext_min.copy(), ext_max.copy()
+        del self.lines[n_lines:], self.rows[n_rows:], self.printing[n_rows:]
 
     # -- primitives
     def _f(self, speed_mm_s: float) -> str:
@@ -169,6 +189,7 @@ class _Emitter:
     def _row(self, feed):
         x, y, z = self.pos
         self.rows.append((x, y, z, self.e_base + self.e, feed))
+        self.printing.append(False)
 
     def reset_e(self):
         """G92 E0: the next layer counts E from 0 (a retracted nozzle stays
@@ -216,14 +237,18 @@ class _Emitter:
         moved = seg > 1e-9                      # no G1 for a repeated point
         pts = road.points[1:][moved] + (self.pl.dx, self.pl.dy)
         e = e[moved]
-        f = self._f(road.speed)
+        speed = road.speed * self.slow
+        if self.slow < 1.0:   # cooling: never below the material's minimum (nor above the road's)
+            speed = min(road.speed, max(speed, self.p.material.min_print_speed_mm_s))
+        f = self._f(speed)
         z = self.pos[2]
         lines = [f"G1 X{x:.3f} Y{y:.3f} E{ei:.5f}" for (x, y), ei in zip(pts, e)]
         if f and lines:
             lines[0] = "G1" + f + lines[0][2:]
         self.lines.extend(lines)
         base = self.e_base
-        self.rows.extend((x, y, z, base + ei, road.speed) for (x, y), ei in zip(pts, e))
+        self.rows.extend((x, y, z, base + ei, speed) for (x, y), ei in zip(pts, e))
+        self.printing.extend([True] * len(e))
         if len(e):
             self.filament += e[-1] - self.e
             self.e = float(e[-1])
@@ -261,58 +286,30 @@ def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = Non
     em.lines += _gcode_block(pr.start_gcode)
     em.lines += ["M82 ; absolute extrusion", "G92 E0"]
 
-    elapsed_at: list[tuple[int, int]] = []   # (line index, rows so far) per layer end
+    layer_at: list[tuple[int, int, int]] = []   # (M73 line, ;TIME_ELAPSED line, rows before) per layer
     for lt in plan.layers:
         em.lines.append(f";LAYER:{lt.number}")
+        rows_before = len(em.rows)
         em.reset_e()
+        if pr.progress_m73:
+            em.lines.append("")   # placeholder for M73: the progress needs the total time
+        m73_at = len(em.lines) - 1 if pr.progress_m73 else -1
         if lt.number == FAN_LAYER and mat.fan_percent > 0:
             em.lines.append(f"M106 S{round(255 * mat.fan_percent / 100)}")
-        z = lt.z + placement.dz
-        kind = None
-        first = True
-        for m in lt.moves:
-            if isinstance(m, Travel):
-                if m.retract and not math.isnan(em.pos[0]):  # not before the first road
-                    em.retract()
-                x, y = m.end[0] + placement.dx, m.end[1] + placement.dy
-                pts = [(x, y)]
-                if m.via is not None and len(m.via):
-                    pts = [(float(vx) + placement.dx, float(vy) + placement.dy)
-                           for vx, vy in m.via] + pts
-                if first:
-                    _layer_change(em, z, *pts[0], m.hop)
-                    pts = pts[1:]
-                if pts:
-                    if m.hop > 0:
-                        em.z_move(z + m.hop)
-                    for px, py in pts:
-                        em.travel_xy(px, py)
-                    em.z_move(z)
-            else:
-                if first:  # a layer that starts where the last one ended
-                    _layer_change(em, z, m.start[0] + placement.dx, m.start[1] + placement.dy, 0.0)
-                t = m.feature.gcode_type
-                if t != kind:
-                    em.lines.append(f";TYPE:{t}")
-                    kind = t
-                em.road(m)
-            first = False
-        if lt is plan.layers[-1]:
-            em.retract()  # the end G-code starts from a retracted nozzle
-        elapsed_at.append((len(em.lines), len(em.rows)))
+        _emit_cooled(em, lt, lt is plan.layers[-1])
+        layer_at.append((m73_at, len(em.lines), rows_before))
         em.lines.append("")  # placeholder for ;TIME_ELAPSED:
 
     # time: the first move starts where it ends (the start G-code's position is unknown)
-    rows = np.asarray(em.rows, dtype=float)
-    xyz = _fill_unknown(rows[:, :4])
-    start = xyz[:1]
-    times = move_times(np.vstack([start, xyz]), rows[:, 4], acceleration=pr.acceleration_mm_s2,
-                       max_feedrates=(pr.max_feedrate_x_mm_s, pr.max_feedrate_y_mm_s,
-                                      pr.max_feedrate_z_mm_s, pr.max_feedrate_e_mm_s))
-    cum = np.concatenate([[0.0], np.cumsum(times)])
-    for line_idx, nrows in elapsed_at:
-        em.lines[line_idx] = f";TIME_ELAPSED:{cum[nrows]:.6f}"
+    cum = np.concatenate([[0.0], np.cumsum(_row_times(em, 0))])
     total = float(cum[-1])
+    for i, (m73_at, elapsed_line, rows_before) in enumerate(layer_at):
+        rows_after = layer_at[i + 1][2] if i + 1 < len(layer_at) else len(em.rows)
+        em.lines[elapsed_line] = f";TIME_ELAPSED:{cum[rows_after]:.6f}"
+        if m73_at >= 0:
+            em.lines[m73_at] = _m73(cum[rows_before], total)
+    if pr.progress_m73:
+        em.lines.append(_m73(total, total))
 
     area = math.pi * pr.filament_mm ** 2 / 4
     filament_mm = float(em.filament)
@@ -353,6 +350,93 @@ def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = Non
         out.write(text)
         return GcodeResult(None, placement, stats)
     return GcodeResult(text, placement, stats)
+
+
+def _emit_layer(em: _Emitter, lt, last: bool) -> None:
+    """One layer's travels and roads (its ;LAYER: and G92 E0 are written)."""
+    pl = em.pl
+    z = lt.z + pl.dz
+    kind = None
+    first = True
+    for m in lt.moves:
+        if isinstance(m, Travel):
+            if m.retract and not math.isnan(em.pos[0]):  # not before the first road
+                em.retract()
+            x, y = m.end[0] + pl.dx, m.end[1] + pl.dy
+            pts = [(x, y)]
+            if m.via is not None and len(m.via):
+                pts = [(float(vx) + pl.dx, float(vy) + pl.dy) for vx, vy in m.via] + pts
+            if first:
+                _layer_change(em, z, *pts[0], m.hop)
+                pts = pts[1:]
+            if pts:
+                if m.hop > 0:
+                    em.z_move(z + m.hop)
+                for px, py in pts:
+                    em.travel_xy(px, py)
+                em.z_move(z)
+        else:
+            if first:  # a layer that starts where the last one ended
+                _layer_change(em, z, m.start[0] + pl.dx, m.start[1] + pl.dy, 0.0)
+            t = m.feature.gcode_type
+            if t != kind:
+                em.lines.append(f";TYPE:{t}")
+                kind = t
+            em.road(m)
+        first = False
+    if last:
+        em.retract()  # the end G-code starts from a retracted nozzle
+
+
+def _emit_cooled(em: _Emitter, lt, last: bool) -> None:
+    """Write a layer; if it would take less than ``material.min_layer_time_s``
+    (a small layer lands on plastic still soft from the last one), write it
+    again with its roads slowed, as Cura and PrusaSlicer do.  Travels keep
+    their speed; no road goes below ``material.min_print_speed_mm_s``.  The
+    slow-down is solved on the estimate's own times, twice, since the
+    acceleration makes a road's time not quite inverse to its speed."""
+    min_time = em.p.material.min_layer_time_s
+    mark = em.mark()
+    _emit_layer(em, lt, last)
+    if min_time <= 0:
+        return
+    slow = 1.0
+    for _ in range(3):
+        t = _row_times(em, mark[1])
+        printing = np.asarray(em.printing[mark[1]:], dtype=bool)
+        t_print, t_total = float(t[printing].sum()), float(t.sum())
+        if t_total >= min_time * 0.99 or t_print <= 0:
+            return
+        want = min_time - (t_total - t_print)
+        slow *= t_print / want
+        em.rewind(mark)
+        em.slow = slow
+        _emit_layer(em, lt, last)
+        em.slow = 1.0
+
+
+def _row_times(em: _Emitter, first_row: int) -> np.ndarray:
+    """Estimated seconds of the moves from ``first_row`` on, the move before
+    them (or, for the first move, its own end) as the start."""
+    rows = np.asarray(em.rows[max(first_row - 1, 0):], dtype=float)
+    if len(rows) == 0:
+        return np.zeros(0)
+    xyze = _fill_unknown(rows[:, :4])
+    if first_row == 0:
+        xyze = np.vstack([xyze[:1], xyze])
+        feeds = rows[:, 4]
+    else:
+        feeds = rows[1:, 4]
+    pr = em.p.printer
+    return move_times(xyze, feeds, acceleration=pr.acceleration_mm_s2,
+                      max_feedrates=(pr.max_feedrate_x_mm_s, pr.max_feedrate_y_mm_s,
+                                     pr.max_feedrate_z_mm_s, pr.max_feedrate_e_mm_s))
+
+
+def _m73(elapsed: float, total: float) -> str:
+    """Marlin's progress for the display: percent done, minutes remaining."""
+    pct = int(100 * elapsed / total) if total > 0 else 100
+    return f"M73 P{min(pct, 100)} R{math.ceil(max(total - elapsed, 0.0) / 60)}"
 
 
 def _layer_change(em: _Emitter, z: float, x: float, y: float, hop: float) -> None:

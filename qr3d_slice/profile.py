@@ -60,6 +60,7 @@ class PrinterSettings:
     max_feedrate_z_mm_s: float
     max_feedrate_e_mm_s: float
     baud: int
+    progress_m73: bool
     start_gcode: str
     end_gcode: str
 
@@ -75,6 +76,8 @@ class MaterialSettings:
     retract_speed_mm_s: float
     density_g_cm3: float
     flow: float
+    min_layer_time_s: float
+    min_print_speed_mm_s: float
 
 
 @dataclass(frozen=True)
@@ -352,6 +355,7 @@ _rule("material.retract_speed_mm_s", lambda v, s: 0 < v <= s["printer.max_feedra
       lambda s: f"must be in (0, {s['printer.max_feedrate_e_mm_s']}] (printer.max_feedrate_e_mm_s)")
 _rule("material.density_g_cm3", lambda v, s: 0 < v <= 25, "must be in (0, 25] g/cm3")
 _rule("material.flow", lambda v, s: 0 < v <= 2, "must be in (0, 2]")
+_rule("material.min_layer_time_s", lambda v, s: 0 <= v <= 600, "must be in [0, 600] s (0: off)")
 
 
 def _le_nozzle(v, s):
@@ -387,6 +391,9 @@ for _k in ("print_speed_mm_s", "perimeter_speed_mm_s", "outer_perimeter_speed_mm
     _rule(f"process.{_k}", lambda v, s: 0 < v <= min(s["printer.max_feedrate_x_mm_s"],
                                                      s["printer.max_feedrate_y_mm_s"]),
           _xy_speed_phrase)
+_rule("material.min_print_speed_mm_s",
+      lambda v, s: 0 < v <= min(s["printer.max_feedrate_x_mm_s"], s["printer.max_feedrate_y_mm_s"]),
+      _xy_speed_phrase)
 _rule("process.z_hop_mm", lambda v, s: 0 <= v <= 10, "must be in [0, 10] mm")
 _rule("process.retract_min_travel_mm", _nonneg, "must be >= 0")
 _rule("process.raft_margin_mm", lambda v, s: 0 <= v <= 50, "must be in [0, 50] mm")

@@ -2,7 +2,9 @@
 before the house was rebuilt (tests/golden/*.json, summed up by
 support.gcode_summary from the output of 75aa766, the tablet at its new
 Ob_lim 0.18), regenerated for issue 16: merged near-collinear points (5 um),
-G92 E0 at every layer, aligned seams kept off the code square, combed travels.  A change that means
+G92 E0 at every layer, aligned seams kept off the code square, combed travels;
+and for issue 13: M73 progress at every layer, and layers under the minimum layer
+time slowed (the same roads, their feeds lower).  A change that means
 to change the G-code regenerates them and says why in its commit."""
 
 import json

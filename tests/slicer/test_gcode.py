@@ -2,6 +2,7 @@
 
 import io
 import math
+import re
 
 import numpy as np
 import pytest
@@ -25,6 +26,21 @@ def cyl(profile):
     plan = build_toolpaths(layers, profile)
     res = write_gcode(plan, profile, name="cylinder")
     return layers, plan, res, parse_gcode(res.text)
+
+
+@pytest.fixture(scope="module")
+def uncooled(profile):
+    """The cylinder without the minimum layer time: every road at its own speed."""
+    warm = replace_settings(profile, material={"min_layer_time_s": 0.0})
+    layers = cylinder_layers(warm, 8.0, 2.0, centre=(30.0, -12.0))
+    res = write_gcode(build_toolpaths(layers, warm), warm, name="cylinder")
+    return res, parse_gcode(res.text)
+
+
+def layer_times(g) -> dict[int, float]:
+    """Seconds of each layer, from the writer's ;TIME_ELAPSED: comments."""
+    t = [float(c.split(":")[1]) for _, c in g.comments if c.startswith("TIME_ELAPSED:")]
+    return dict(zip(g.layers, np.diff([0.0, *t])))
 
 
 @pytest.fixture(scope="module")
@@ -132,8 +148,8 @@ def test_heated_before_first_extrusion(profile, cyl):
     assert ("M82", {}) in [(c, w) for _, c, w in g.commands]
 
 
-def test_types_and_feeds(profile, cyl):
-    _, _, _, g = cyl
+def test_types_and_feeds(profile, uncooled):
+    _, g = uncooled
     p = profile.process
     types = {s.type for s in g.segments}
     assert types <= TYPES and {"WALL-OUTER", "WALL-INNER", "SKIN", "FILL", "SUPPORT"} <= types
@@ -144,6 +160,62 @@ def test_types_and_feeds(profile, cyl):
     fill5 = {s.feed for s in g.segments if s.layer == 5 and s.type == "FILL"}
     assert fill5 == {p.infill_speed_mm_s * 60}
     assert {t.feed for t in g.travels if t.z0 == t.z1} == {p.travel_speed_mm_s * 60}
+
+
+def test_small_layers_take_the_minimum_layer_time(profile, cyl, uncooled):
+    """The 16 mm cylinder's six sparse-infill layers take 6.3 s at full speed
+    (its skins 15 s); slowed, each takes the profile's 10 s, its roads all
+    slowed by one factor and its travels not at all."""
+    m = profile.material
+    _, _, _, g = cyl
+    fast_res, fast = uncooled
+    slow_t, fast_t = layer_times(g), layer_times(fast)
+    slowed = [n for n in g.layers if fast_t[n] < m.min_layer_time_s]
+    assert len(slowed) == 6
+    for n in g.layers:
+        if n in slowed:
+            assert slow_t[n] == pytest.approx(m.min_layer_time_s, rel=0.01), n
+        else:   # a layer long enough is written as it was (the raft's)
+            assert slow_t[n] == pytest.approx(fast_t[n], abs=2e-6), n  # 6 decimals
+    for n in slowed:
+        ratio = {round(a.feed / b.feed, 2) for a, b in zip(
+            [s for s in g.segments if s.layer == n], [s for s in fast.segments if s.layer == n])}
+        assert len(ratio) == 1 and ratio.pop() < 0.95, n
+        assert {t.feed for t in g.travels if t.layer == n and t.z0 == t.z1} \
+            == {profile.process.travel_speed_mm_s * 60}
+    assert g.filament_mm == pytest.approx(fast.filament_mm, rel=1e-6)  # the same roads
+    assert len(g.segments) == len(fast.segments)
+
+
+def test_no_road_slower_than_the_minimum_print_speed(profile):
+    cold = replace_settings(profile, material={"min_layer_time_s": 600.0,
+                                               "min_print_speed_mm_s": 15.0})
+    layers = cylinder_layers(cold, 8.0, 1.0, centre=(0.0, 0.0))
+    g = parse_gcode(write_gcode(build_toolpaths(layers, cold), cold, name="c").text)
+    part = [s for s in g.segments if s.layer is not None and s.layer >= 0]
+    assert {s.feed for s in part} == {15.0 * 60}
+    assert all(t < 600 for t in layer_times(g).values())   # the floor wins over the time
+
+
+M73 = re.compile(r"^M73 P(\d+) R(\d+)$", re.M)
+
+
+def test_m73_progress_at_every_layer(profile, cyl):
+    _, _, res, g = cyl
+    text = res.text
+    marks = [(int(p), int(r)) for p, r in M73.findall(text)]
+    assert len(marks) == len(g.layers) + 1 and marks[0][0] == 0 and marks[-1] == (100, 0)
+    total = res.stats.time_s
+    elapsed = np.cumsum([0.0, *layer_times(g).values()])
+    for (p, r), t in zip(marks, elapsed):
+        assert p == int(100 * t / total) and r == math.ceil((total - t) / 60)
+    # each comes right after its layer's mark and E reset, before any move
+    starts = [i for i, line in enumerate(text.splitlines()) if line.startswith(";LAYER:")]
+    lines = text.splitlines()
+    assert all(M73.match(lines[i + 2]) for i in starts)
+    off = replace_settings(profile, printer={"progress_m73": False})
+    layers = cylinder_layers(off, 8.0, 1.0, centre=(0.0, 0.0))
+    assert "M73" not in write_gcode(build_toolpaths(layers, off), off, name="c").text
 
 
 def test_fan_off_for_abs_and_on_when_asked(profile):
