@@ -83,6 +83,10 @@ def main() -> int:
     print(f"  separate `qr3d slice` runs: {t_sep:7.2f} s per code ({n_sep} runs)")
     print(f"  `qr3d batch`:               {t_batch:7.2f} s per code (wall; embed, slice and "
           f"check from the G-code), {sum(worker) / max(1, len(worker)):.2f} s on a worker")
+    stages = ("read", "embed", "solid", "slice", "toolpaths", "gcode", "check")
+    rest = [r for r in recs if r["status"] == "ok"][1:] or recs   # after each worker's first
+    mean = {k: sum(r["seconds"].get(k, 0.0) for r in rest) / max(1, len(rest)) for k in stages}
+    print("  a code on a worker, mean:   " + ", ".join(f"{k} {v:.2f} s" for k, v in mean.items()))
     print(f"  speed-up per code:          {t_sep / t_batch:7.2f}x")
     print(f"  identical G-code (sha256):  {same} of {n_sep} compared")
     print(f"  readable: {sum(r['status'] == 'ok' for r in recs)} of {len(recs)}; files in {tmp}")

@@ -269,10 +269,11 @@ def _gcode_block(text: str) -> list[str]:
 
 
 def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = None,
-                placement: Placement | None = None) -> GcodeResult:
+                placement: Placement | None = None, notes=()) -> GcodeResult:
     """Marlin G-code for ``plan``; returned as text, or written to ``out``.
 
-    ``placement`` defaults to ``place(plan, profile)``.  Raises QR3DError
+    ``placement`` defaults to ``place(plan, profile)``; ``notes``: more
+    header comments (one line each, after ``;PLACEMENT:``).  Raises QR3DError
     (nothing written) when the print leaves the build volume or the
     profile's temperatures are out of the printer's range.
     """
@@ -343,6 +344,7 @@ def write_gcode(plan: PrintPlan, profile, *, name: str, out: TextIO | None = Non
         f";LAYER_COUNT:{len(plan.layers)}",
         f";RAFT_LAYERS:{n_raft}",
         placement.comment(),
+        *(f";{_one_line(n)}" for n in notes),
     ]
     footer = [";End of Gcode", *_gcode_block(pr.end_gcode)]
     text = "\n".join(header + em.lines + footer) + "\n"

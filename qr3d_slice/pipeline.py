@@ -31,7 +31,8 @@ class SliceResult:
     seconds: dict = field(default_factory=dict)   # stage -> wall time
 
 
-def embed_code(part: Part, progress: Progress = _quiet, *, until_readable: bool = False):
+def embed_code(part: Part, progress: Progress = _quiet, *, until_readable: bool = False,
+               memo=None):
     """The Embedding of the part's code: grooved until ob_lim is met (the
     paper), or, with until_readable, offset on until the rendered code decodes."""
     from .embed.pipeline import embed
@@ -41,17 +42,18 @@ def embed_code(part: Part, progress: Progress = _quiet, *, until_readable: bool 
         accept = embedding_reads
     from .errors import QR3DError
     try:
-        return embed(part, progress=lambda s: progress(f"embed: {s}"), accept=accept)
+        return embed(part, progress=lambda s: progress(f"embed: {s}"), accept=accept, memo=memo)
     except QR3DError as e:          # the code does not fit: say in which part
         raise e.located(part.file) from None
 
 
-def embedded(part: Part, progress: Progress = _quiet, *, until_readable: bool = False) -> Part:
+def embedded(part: Part, progress: Progress = _quiet, *, until_readable: bool = False,
+             memo=None) -> Part:
     """The part with its QR code grooved in (unchanged if it has none, or has
     it embedded already)."""
     if part.qr is None or part.qr.embedded is not None:
         return part
-    return embed_code(part, progress, until_readable=until_readable).part
+    return embed_code(part, progress, until_readable=until_readable, memo=memo).part
 
 
 def checked_solid(part: Part, tol: float, progress: Progress = _quiet):
@@ -74,7 +76,11 @@ def check_printable(gcode: str, profile, *, source: str) -> None:
 
 
 def slice_part(part: Part, progress: Progress = _quiet, *,
-               until_readable: bool = False) -> SliceResult:
+               until_readable: bool = False, memo=None) -> SliceResult:
+    """``memo`` (a qr3d_slice.memo.Memo, kept across calls): reuse what an
+    earlier slice of the same part computed from the same inputs -- the
+    placement of a code of the same size, the patches and layers its grooves
+    do not reach (a batch of codes).  The result is the same without it."""
     from .gcode import write_gcode
     from .slicer.slicing import slice_solid
     from .slicer.toolpaths import build_toolpaths, code_square
@@ -88,7 +94,7 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
         seconds[stage] = now - t
         t = now
 
-    part = embedded(part, progress, until_readable=until_readable)
+    part = embedded(part, progress, until_readable=until_readable, memo=memo)
     lap("embed")
     profile = part.profile
     if part.is_step:
@@ -104,10 +110,10 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
         # reader has checked that they close (part_checks); the slicer bounds
         # the solid from its own grids.  `export` still meshes and validates.
         lap("solid")
-        layers = slice_solid(part.solid_spec(), profile)
+        layers = slice_solid(part.solid_spec(), profile, memo=memo)
     progress(f"slice: {len(layers)} layers of {profile.process.layer_height_mm:g} mm")
     lap("slice")
-    plan = build_toolpaths(layers, profile, avoid=code_square(part))   # seams off the code
+    plan = build_toolpaths(layers, profile, avoid=code_square(part), memo=memo)   # seams off the code
     lap("toolpaths")
     res = write_gcode(plan, profile, name=part.name)
     check_printable(res.text, profile, source=part.name)

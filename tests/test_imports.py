@@ -13,7 +13,7 @@ import pytest
 # import only modules of its own rank or an earlier one
 STAGES = [
     ("foundation", ["qr3d_slice", "qr3d_slice.errors", "qr3d_slice.jit", "qr3d_slice.atomic",
-                    "qr3d_slice.parallel",
+                    "qr3d_slice.parallel", "qr3d_slice.memo",
                     "qr3d_slice.jsonio", "qr3d_slice.qrcode", "qr3d_slice.profile",
                     "qr3d_slice.profiles"]),
     ("surface", ["qr3d_slice.bspline", "qr3d_slice.bspline_numba", "qr3d_slice.projection",

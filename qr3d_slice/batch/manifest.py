@@ -128,7 +128,8 @@ class Manifest:
     def csv_columns(self) -> list[str]:
         ours = ["row", "payload"]
         carried = [c if c not in _OURS else f"column:{c}" for c in self.carried]
-        return (ours + carried + ["file", "sha256", "status", "readable"]
+        return (ours + carried + ["file", "sha256", "plate", "slot", "x_mm", "y_mm", "status",
+                                  "readable"]
                 + [f"check_{d}" for d in self.decoders]
                 + ["contrast", "error", "worker"] + [f"{t}_s" for t in TIMES]
                 + ["finished", "batch"])
@@ -140,9 +141,10 @@ class Manifest:
         w.writerow(cols)
         for r in sorted(self.records):
             rec = self.records[r]
-            flat = {k: rec.get(k, "") for k in ("row", "payload", "file", "sha256", "status",
-                                                "readable", "contrast", "error", "worker",
-                                                "finished", "batch")}
+            flat = {k: rec.get(k, "") for k in ("row", "payload", "file", "sha256", "plate", "slot",
+                                                "x_mm", "y_mm", "status", "readable", "contrast",
+                                                "error", "worker", "finished", "batch")}
+            flat = {k: "" if v is None else v for k, v in flat.items()}
             for c in self.carried:
                 flat[c if c not in _OURS else f"column:{c}"] = rec.get("columns", {}).get(c, "")
             for d in self.decoders:
@@ -156,8 +158,8 @@ class Manifest:
         return buf.getvalue()
 
 
-_OURS = {"row", "payload", "file", "sha256", "status", "readable", "contrast", "error",
-         "worker", "finished", "batch"} | {f"{t}_s" for t in TIMES}
+_OURS = {"row", "payload", "file", "sha256", "plate", "slot", "x_mm", "y_mm", "status",
+         "readable", "contrast", "error", "worker", "finished", "batch"} | {f"{t}_s" for t in TIMES}
 
 
 def now_iso() -> str:

@@ -32,6 +32,7 @@ from typing import Callable, Iterable, Iterator
 from ..atomic import write_outputs
 from .manifest import Manifest, file_name, now_iso
 from .payloads import Row
+from .plate import PlateOptions, PlateWriter
 from .work import STATUS_FAILED, STATUS_OK, STATUS_UNREADABLE, PartSource, run_code
 
 
@@ -40,6 +41,7 @@ class Options:
     until_readable: bool = False
     require: str = "any"
     png: bool = False
+    plate: PlateOptions | None = None    # --plate: codes packed on beds
 
 
 class InlineEngine:
@@ -49,7 +51,7 @@ class InlineEngine:
     def results(self, src: PartSource, rows: Iterable[Row], opts: Options) -> Iterator[dict]:
         for r in rows:
             yield run_code(src, r.row, r.payload, until_readable=opts.until_readable,
-                           require=opts.require, png=opts.png)
+                           require=opts.require, png=opts.png, plan=opts.plate is not None)
 
     def close(self) -> None:
         pass
@@ -93,7 +95,7 @@ class DaskEngine:
             if r is None:
                 return False
             f = c.submit(run_code, arg, r.row, r.payload, until_readable=opts.until_readable,
-                         require=opts.require, png=opts.png,
+                         require=opts.require, png=opts.png, plan=opts.plate is not None,
                          key=f"qr3d-code-{src.token[:12]}-{r.row}-{time.time_ns()}", pure=False)
             meta[f.key] = r
             ac.add(f)
@@ -194,8 +196,12 @@ def run_batch(src: PartSource, rows: list[Row], manifest: Manifest, folder: Path
         if todo:
             engine = engine_for(len(todo))
             say(f"batch: {len(todo)} rows to do on {engine.name}")
-            for res in engine.results(src, todo, opts):
-                rec = _record(res, by_row[res["row"]], folder, width, opts)
+            plates = None
+            if opts.plate is not None:
+                last = max((int(r.get("plate") or 0) for r in manifest.records.values()), default=0)
+                plates = PlateWriter(opts.plate, folder, [r.row for r in todo], last + 1, opts.png)
+
+            def count(rec: dict) -> None:
                 manifest.add(rec)
                 st = rec["status"]
                 s.ok += st == STATUS_OK
@@ -206,6 +212,15 @@ def run_batch(src: PartSource, rows: list[Row], manifest: Manifest, folder: Path
                 prog.done += 1
                 prog.failed += st != STATUS_OK
                 prog.update(rec)
+
+            for res in engine.results(src, todo, opts):
+                readable = res["status"] == STATUS_OK
+                if plates is None or not readable:
+                    count(_record(res, by_row[res["row"]], folder, width, opts))
+                if plates is not None:
+                    for g, codes in plates.add(res, readable):
+                        for rec in _plate_records(plates, g, codes, by_row, opts):
+                            count(rec)
     finally:
         try:
             manifest.flush()
@@ -216,14 +231,34 @@ def run_batch(src: PartSource, rows: list[Row], manifest: Manifest, folder: Path
     return s
 
 
+def _plate_records(plates: PlateWriter, g: int, codes: list[dict], by_row: dict,
+                   opts: Options) -> list[dict]:
+    """Write plate g (G-code, picture), atomically; its codes' manifest records."""
+    outputs, fields = plates.write(g, codes)
+    write_outputs(outputs)
+    sha = hashlib.sha256(outputs[0][1]).hexdigest()
+    recs = []
+    for res in codes:
+        rec = _base_record(res, by_row[res["row"]])
+        rec.update(fields[res["row"]], sha256=sha)
+        if opts.png and len(outputs) > 1:
+            rec["png"] = outputs[1][0].name
+        recs.append(rec)
+    return recs
+
+
+def _base_record(res: dict, row: Row) -> dict:
+    return {"row": row.row, "payload": row.payload, "columns": dict(row.carried),
+            "file": "", "sha256": "", "status": res["status"], "readable": res.get("readable"),
+            "decoders": res.get("decoders", {}), "contrast": res.get("contrast"),
+            "error": res.get("error", ""), "worker": res.get("worker", ""),
+            "seconds": {k: round(v, 3) for k, v in res.get("seconds", {}).items()},
+            "finished": now_iso()}
+
+
 def _record(res: dict, row: Row, folder: Path, width: int, opts: Options) -> dict:
     """Write the row's G-code (and picture), atomically; the manifest record."""
-    rec = {"row": row.row, "payload": row.payload, "columns": dict(row.carried),
-           "file": "", "sha256": "", "status": res["status"], "readable": res.get("readable"),
-           "decoders": res.get("decoders", {}), "contrast": res.get("contrast"),
-           "error": res.get("error", ""), "worker": res.get("worker", ""),
-           "seconds": {k: round(v, 3) for k, v in res.get("seconds", {}).items()},
-           "finished": now_iso()}
+    rec = _base_record(res, row)
     if res.get("gcode_z") is not None:
         data = zlib.decompress(res["gcode_z"])
         sha = hashlib.sha256(data).hexdigest()

@@ -5,7 +5,8 @@ A worker gets the part as a `PartSource` (the part document, the files it
 names, the --set list: small and picklable, so a worker on another machine
 needs nothing but qr3d installed) and builds the `Part` from it once per
 process (`base_part`): the reading and the geometric checks are done once
-per worker, not once per code.  A row's part is that part with `qr.data`
+per worker, not once per code, and its codes share one `Memo`
+(`batch_memo`: what the grooves cannot reach, see docs/batch.md).  A row's part is that part with `qr.data`
 replaced and the symbol version it resolves to (`part_with_payload`), which
 is what a part file with that `qr.data` would read as.
 """
@@ -61,19 +62,30 @@ def source_of(doc: dict, *, file: str, base_dir: Path | None, sets, version=None
                       files, version)
 
 
-_cache: dict[str, object] = {}
+_cache: dict[str, tuple] = {}
 _lock = threading.Lock()
 
 
 def base_part(src: PartSource):
     """The part, read and checked once per process."""
+    return _base(src)[0]
+
+
+def batch_memo(src: PartSource):
+    """What this process's codes of the batch share (qr3d_slice.memo.Memo):
+    the code's placement, the patches and layers the grooves do not reach."""
+    return _base(src)[1]
+
+
+def _base(src: PartSource) -> tuple:
+    from ..memo import Memo
     with _lock:
-        part = _cache.get(src.token)
-        if part is None:
-            part = _build(src)
+        got = _cache.get(src.token)
+        if got is None:
+            got = (_build(src), Memo())
             _cache.clear()                 # one batch at a time per worker
-            _cache[src.token] = part
-        return part
+            _cache[src.token] = got
+        return got
 
 
 def _build(src: PartSource):
@@ -114,10 +126,11 @@ def worker_name() -> str:
 
 
 def run_code(src: PartSource, row: int, payload: str, *, until_readable: bool = False,
-             require: str = "any", png: bool = False) -> dict:
+             require: str = "any", png: bool = False, plan: bool = False) -> dict:
     """Embed, slice and check one payload.  Never raises for a bad row: the
     result says what failed (a dead worker is the engine's business: the
-    task is run again elsewhere)."""
+    task is run again elsewhere).  ``plan``: also hand back the toolpaths
+    (for a plate) and the code's square on the part."""
     t0 = time.perf_counter()
     out = {"row": row, "payload": payload, "worker": worker_name(), "status": STATUS_FAILED,
            "error": "", "gcode_z": None, "png": None, "decoders": {}, "seconds": {}}
@@ -128,7 +141,7 @@ def run_code(src: PartSource, row: int, payload: str, *, until_readable: bool = 
         out["seconds"]["read"] = time.perf_counter() - t0
         mine = part_with_payload(part, payload, src.version)
         from ..pipeline import slice_part
-        res = slice_part(mine, until_readable=until_readable)
+        res = slice_part(mine, until_readable=until_readable, memo=batch_memo(src))
         out["seconds"].update(res.seconds)
         t1 = time.perf_counter()
         check = check_gcode(res.part, res.gcode, require=require)
@@ -142,6 +155,12 @@ def run_code(src: PartSource, row: int, payload: str, *, until_readable: bool = 
         if png:
             from ..check.camera import png_bytes
             out["png"] = png_bytes(check.rendering)
+        if plan:
+            from ..slicer.toolpaths import code_square
+            out["plan_z"] = zlib.compress(pickle.dumps(res.plan, protocol=5), 1)
+            out["placement"] = (res.placement.dx, res.placement.dy, res.placement.dz)
+            sq = code_square(res.part)
+            out["code_square"] = None if sq is None else [list(c) for c in sq.exterior.coords]
     except QR3DError as e:
         out["error"] = str(e)
     except Exception as e:          # a bug on one row must not sink the batch: say it

@@ -67,6 +67,13 @@ def arguments(p: argparse.ArgumentParser) -> None:
                         "one per row); 0 runs every row in this process, without Dask")
     p.add_argument("--png", action="store_true",
                    help="also write each code's picture as the check's camera saw it")
+    p.add_argument("--plate", action="store_true",
+                   help="pack as many parts as fit on the printer's bed into each G-code "
+                        "(plate-NNNN.gcode), each with its own code; the manifest says which "
+                        "payload sits where on which plate")
+    p.add_argument("--spacing", type=positive_float("a distance in mm"), metavar="MM",
+                   help="with --plate: the gap between two parts' footprints, raft and skirt "
+                        "included (default 5 mm)")
     p.add_argument("--require", choices=("any", "all"), default="any",
                    help="a code reads when any (default) / all available detectors read it")
     add_until_readable(p)
@@ -129,9 +136,19 @@ def run(args: argparse.Namespace) -> int:
     version = args.qr_version if args.qr_version is not None else part.qr.version
     rows = resolve_versions(args.data, rows, part.qr.ecc, version)
     part_with_payload(part, rows[0].payload, version)       # the variant builds
+    if args.spacing is not None and not args.plate:
+        raise QR3DError(None, None, "--spacing applies to --plate (the gap between the parts "
+                        "on a plate)")
+    plate = None
+    if args.plate:
+        from ..batch.plate import PlateOptions
+        plate = PlateOptions(part.profile, 5.0 if args.spacing is None else args.spacing,
+                             part.name)
     src = source_of(doc, file=args.part, base_dir=base, sets=args.sets, version=args.qr_version)
-    opts = Options(until_readable=args.until_readable, require=args.require, png=args.png)
-    batch = hashlib.sha256(json.dumps([src.token, __version__, args.until_readable, args.require],
+    opts = Options(until_readable=args.until_readable, require=args.require, png=args.png,
+                   plate=plate)
+    batch = hashlib.sha256(json.dumps([src.token, __version__, args.until_readable, args.require,
+                                       None if plate is None else plate.spacing],
                                       sort_keys=True).encode()).hexdigest()[:16]
 
     folder = Path(args.output)

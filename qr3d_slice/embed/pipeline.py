@@ -19,6 +19,7 @@ import numpy as np
 from .. import __version__
 from ..bspline import BSplineSurface
 from ..errors import QR3DError
+from ..memo import digest
 from ..model import CompositeSurface, EmbeddedCode, Part, Slab, StepSolid
 from ..projection import closest_point
 from ..qrcode import qr_matrix
@@ -68,9 +69,12 @@ def slab_thickness(base_z: float) -> Callable[[np.ndarray], np.ndarray]:
 
 def embed(part: Part, *, progress: Callable[[str], None] | None = None,
           d_max: float | None = None,
-          accept: Callable[[Embedding], bool] | None = None) -> Embedding:
+          accept: Callable[[Embedding], bool] | None = None, memo=None) -> Embedding:
     """Steps 1-5 on the part's code surface.  accept, if given, judges every
-    finished groove (see groove.groove): the offsets go on until it says yes."""
+    finished groove (see groove.groove): the offsets go on until it says yes.
+    memo (a qr3d_slice.memo.Memo): reuse where an earlier code of the same
+    size went on the same surface of the same part -- its frame, knots,
+    refinement and wall thickness, which do not depend on the code's data."""
     t0 = time.perf_counter()
     q = part.qr
     if q is None:
@@ -85,6 +89,32 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     grid = CodeGrid(qr_matrix(q.data, q.ecc, q.version), lm)
     say = progress or (lambda s: None)
     say(f"code {grid.n}x{grid.n}, module {lm:g} mm, {grid.size_mm:.1f} mm square")
+    if memo is None or isinstance(part.solid, StepSolid):
+        uv0, frame, ck, rs, thickness, warnings = _placement(part, surf, grid, lm, say)
+    else:
+        key = digest(_part_geometry(part), repr(part.profile), q.surface, q.at.point, q.at.uv, q.rotate_deg,
+                     grid.n, lm)
+        uv0, frame, ck, rs, thickness, warnings = memo.get_or(
+            "placement", key, lambda: _placement(part, surf, grid, lm, say))
+    warnings = list(warnings)
+
+    def embedding(gr: GrooveResult) -> Embedding:
+        emb = Embedding(part, grid, frame, ck, rs, gr, surf, uv0,
+                        time.perf_counter() - t0, warnings)
+        emb.part = embedded_part(part, emb)
+        return emb
+
+    gr = groove(surf, frame, grid, ck, rs, ob_lim=q.ob_lim, max_offsets=q.max_offsets,
+                local_offsets=q.local_offsets, thickness=thickness, d_max=d_max, progress=say,
+                accept=None if accept is None else (lambda g: accept(embedding(g))))
+    return embedding(gr)
+
+
+def _placement(part: Part, surf: BSplineSurface, grid: CodeGrid, lm: float, say):
+    """Steps 1-3, which the code's size decides and its data does not: the
+    centre, the PCA frame, the knot grid with its zones, the refined surface
+    and the wall thickness the grooves must leave."""
+    q = part.qr
     uv0 = code_centre(surf, part)
     frame = build_frame(surf, uv0, grid.size_mm, q.rotate_deg)
     if frame.pole:
@@ -113,16 +143,18 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
         from .thickness import closed_thickness
         thickness = closed_thickness(part, q.surface, frame.k)
 
-    def embedding(gr: GrooveResult) -> Embedding:
-        emb = Embedding(part, grid, frame, ck, rs, gr, surf, uv0,
-                        time.perf_counter() - t0, warnings)
-        emb.part = embedded_part(part, emb)
-        return emb
+    return uv0, frame, ck, rs, thickness, tuple(warnings)
 
-    gr = groove(surf, frame, grid, ck, rs, ob_lim=q.ob_lim, max_offsets=q.max_offsets,
-                local_offsets=q.local_offsets, thickness=thickness, d_max=d_max, progress=say,
-                accept=None if accept is None else (lambda g: accept(embedding(g))))
-    return embedding(gr)
+
+def _part_geometry(part: Part) -> tuple:
+    """Everything of a (non-STEP) part the placement reads: its surfaces and solid."""
+    geo = []
+    for name in sorted(part.surfaces):
+        s = part.surfaces[name]
+        for sf in (s.patches if isinstance(s, CompositeSurface) else (s,)):
+            geo.append((name, sf.degree, sf.knots_u, sf.knots_v, sf.control_points, sf.weights))
+    sol = part.solid
+    return (tuple(geo), type(sol).__name__, getattr(sol, "base_z", None))
 
 
 def embedded_part(part: Part, emb: Embedding) -> Part:

@@ -35,6 +35,7 @@ Slicer each call: reuse a Slicer for many calls).
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -43,6 +44,7 @@ import shapely
 from shapely.geometry import MultiPolygon
 
 from ..errors import QR3DError
+from ..memo import MISSING, digest
 from ..model import SolidSpec
 from .chords import arc_midpoints, chord_height_error, chord_ok
 from .loops import (
@@ -94,27 +96,46 @@ class Slicer:
 
     def __init__(self, spec: SolidSpec, chord_tol: float = DEFAULT_CHORD_TOL, *,
                  grid_tol: float | None = None, min_per_span: int = 3,
-                 max_per_span: int = 24, open_edges: bool = False):
+                 max_per_span: int = 24, open_edges: bool = False, memo=None):
         """open_edges: the patches are a piece of a larger boundary (a STEP
         part's grooved face): a contour that reaches a patch edge is not
-        joined to another, but ends there, an open Loop (closed=False)."""
+        joined to another, but ends there, an open Loop (closed=False).
+        memo (a qr3d_slice.memo.Memo): reuse the grids of patches and the
+        contours of plane batches an earlier Slicer had (see `_batch`)."""
         if not chord_tol > 0:
             raise ValueError("chord_tol must be > 0")
         self.spec = spec
         self.open_edges = open_edges
+        self.memo = memo
         self.chord_tol = float(chord_tol)
         self.grid_tol = float(grid_tol) if grid_tol is not None else GRID_TOL_FACTOR * self.chord_tol
+        # a contour's ends on two patches' shared edge are joined within this;
+        # a power of two, so that a part a little larger or deeper grooved (a
+        # batch's next code) slices with the same tolerance
+        self.link_tol = float(2.0 ** math.ceil(math.log2(max(50.0 * spec.edge_tol, 1e-4))))
         topo = spec.topology if (spec.kind == "slab" or len(spec.patches) > 1) else None
         outer_set = set(topo.outer) if (topo is not None and spec.kind == "slab") else set()
+        self._config = digest(self.chord_tol, self.grid_tol, min_per_span, max_per_span,
+                              open_edges, spec.kind, spec.base_z, self.link_tol)
         self.grids: list[SliceGrid] = []
+        self._patch_keys: list[bytes] = []
         for k, pt in enumerate(spec.patches):
             outer = tuple((4 * k + s) in outer_set for s in range(4))
-            self.grids.append(make_grid(pt.surf, k, outer, grid_tol=self.grid_tol,
-                                        chord_tol=self.chord_tol, min_per_span=min_per_span,
-                                        max_per_span=max_per_span))
-        self.link_tol = max(50.0 * spec.edge_tol, 1e-4)
+            sf = pt.surf
+            self._patch_keys.append(digest(self._config, k, outer, sf.degree, sf.knots_u,
+                                           sf.knots_v, sf.control_points, sf.weights))
+
+            def grid(sf=sf, k=k, outer=outer):
+                return make_grid(sf, k, outer, grid_tol=self.grid_tol, chord_tol=self.chord_tol,
+                                 min_per_span=min_per_span, max_per_span=max_per_span)
+            self.grids.append(grid() if memo is None else
+                              memo.get_or("grid", self._patch_keys[k], grid))
         self.zmin = min(g.zmin for g in self.grids)
         self.zmax = max(g.zmax for g in self.grids)
+        # each patch's z range by its control net (the surface lies in its
+        # convex hull): a plane outside it cannot cut the patch
+        self._z_lo = np.array([pt.surf.control_points[..., 2].min() for pt in spec.patches])
+        self._z_hi = np.array([pt.surf.control_points[..., 2].max() for pt in spec.patches])
         self.unrefined = 0
 
     # -- public -----------------------------------------------------------
@@ -124,10 +145,24 @@ class Slicer:
             raise ValueError("plane heights must be finite")
         order = np.argsort(zs, kind="stable")
         out: list[LayerContours | None] = [None] * len(zs)
-        for s in range(0, len(order), BATCH_PLANES):
-            idx = order[s:s + BATCH_PLANES]
+        for idx in self._batches(zs, order):
             for k, lc in zip(idx, self._batch(zs[idx])):
                 out[k] = lc
+        return out
+
+    def _batches(self, zs: np.ndarray, order: np.ndarray) -> list[np.ndarray]:
+        """The planes in batches of at most BATCH_PLANES, upwards, a new batch
+        wherever the set of patches a plane can cut changes.  A batch's
+        contours then depend on those patches alone, so a patch that changes
+        (a code's grooves) changes only the batches of the planes it reaches,
+        whatever the planes are sliced with."""
+        hs = zs[order] - EPS_H
+        cuts = (self._z_lo[None, :] <= hs[:, None]) & (hs[:, None] <= self._z_hi[None, :])
+        new = np.ones(len(hs), dtype=bool)
+        new[1:] = np.any(cuts[1:] != cuts[:-1], axis=1)
+        out = []
+        for a, b in zip(np.flatnonzero(new), [*np.flatnonzero(new)[1:], len(hs)]):
+            out += [order[s:min(s + BATCH_PLANES, b)] for s in range(a, b, BATCH_PLANES)]
         return out
 
     def sections(self, zs) -> list[MultiPolygon]:
@@ -144,7 +179,39 @@ class Slicer:
         """Slice a batch; where a chord's arc cannot be found (the grid joined
         two branches of the contour in one cell: a feature finer than the
         grid), add grid lines through the chord's middle and slice those
-        planes again.  The finer grid is kept for later planes."""
+        planes again.  The finer grid is kept for later planes.
+
+        With a memo, a batch is looked up by its planes and, for each patch
+        they can cut, the patch and its grid as they are now: a hit gives
+        the contours, the finer grids and the warning the batch gave then."""
+        if self.memo is None:
+            return self._slice_batch(zb)
+        hs = zb - EPS_H
+        near = np.flatnonzero((self._z_lo <= hs.max()) & (hs.min() <= self._z_hi))
+        key = digest(self._config, zb, [(int(k), self._patch_keys[k], self.grids[k].us,
+                                         self.grids[k].vs) for k in near])
+        hit = self.memo.get("section", key)
+        if hit is not MISSING:
+            out, grids, warning = hit
+            for k, g in grids.items():
+                self.grids[k] = g
+            if warning:
+                self.unrefined += warning[1]
+                warnings.warn(warning[0], SectionWarning, stacklevel=4)
+            return out
+        before = list(self.grids)
+        unrefined = self.unrefined
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always", SectionWarning)
+            out = self._slice_batch(zb)
+        text = next((str(w.message) for w in said if issubclass(w.category, SectionWarning)), None)
+        for w in said:       # said again, now that it is recorded
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        grids = {k: g for k, g in enumerate(self.grids) if g is not before[k]}
+        self.memo.put("section", key, (out, grids, text and (text, self.unrefined - unrefined)))
+        return out
+
+    def _slice_batch(self, zb: np.ndarray) -> list[LayerContours]:
         out, fails = self._batch_once(zb)
         todo = np.arange(len(zb))
         for _ in range(REGRID_ROUNDS):
@@ -164,7 +231,7 @@ class Slicer:
         warnings.warn(f"section at z = {zs}: {n} chord(s) could not be refined to"
                       f" {self.chord_tol:g} mm (no contour point found near their middle,"
                       f" even on a grid refined {REGRID_ROUNDS} times there)",
-                      SectionWarning, stacklevel=4)
+                      SectionWarning, stacklevel=5)
         return out
 
     def _batch_once(self, zb: np.ndarray):

@@ -40,32 +40,39 @@ def _covered(regions: Sequence[MultiPolygon], wkb: Sequence[bytes], i: int,
     return as_multipolygon(shapely.intersection_all([regions[j] for j in window]))
 
 
-def solid_areas(regions: Sequence[MultiPolygon], infill_areas: Sequence[MultiPolygon], *,
-                top_layers: int, bottom_layers: int, width: float) -> list[tuple[MultiPolygon, MultiPolygon]]:
-    """(solid, sparse) areas of each layer: a partition of its infill area."""
+def solid_areas(regions: Sequence[MultiPolygon], infill_areas: Sequence[MultiPolygon | None], *,
+                top_layers: int, bottom_layers: int, width: float,
+                only: Sequence[int] | None = None) -> list[tuple[MultiPolygon, MultiPolygon] | None]:
+    """(solid, sparse) areas of each layer: a partition of its infill area.
+    ``only``: the layers wanted (the others' infill areas may be None, and
+    their entries are None)."""
     regions = [as_multipolygon(r) for r in regions]
     wkb = [shapely.to_wkb(r) for r in regions]
-    out: list[tuple[MultiPolygon, MultiPolygon]] = []
-    for i, area in enumerate(infill_areas):
-        area = as_multipolygon(area)
-        if area.is_empty:
-            out.append((MultiPolygon(), MultiPolygon()))
-            continue
-        uncovered = []
-        if top_layers > 0:
-            above = _covered(regions, wkb, i, i + 1, i + 1 + top_layers)
-            if above is not None:
-                uncovered.append(area.difference(above))
-        if bottom_layers > 0:
-            below = _covered(regions, wkb, i, i - bottom_layers, i)
-            if below is not None:
-                uncovered.append(area.difference(below))
-        solid = as_multipolygon(shapely.union_all(uncovered)) if uncovered else MultiPolygon()
-        if solid.is_empty:
-            out.append((MultiPolygon(), area))
-            continue
-        solid = as_multipolygon(solid.buffer(EXPAND * width, join_style="mitre").intersection(area))
-        sparse = as_multipolygon(opening(area.difference(solid), MIN_SPARSE * width / 2))
-        solid = as_multipolygon(area.difference(sparse))
-        out.append((solid, sparse))
+    out: list[tuple[MultiPolygon, MultiPolygon] | None] = [None] * len(infill_areas)
+    for i in (range(len(infill_areas)) if only is None else only):
+        out[i] = _split(regions, wkb, i, as_multipolygon(infill_areas[i]), top_layers=top_layers,
+                        bottom_layers=bottom_layers, width=width)
     return out
+
+
+def _split(regions, wkb, i: int, area: MultiPolygon, *, top_layers: int, bottom_layers: int,
+           width: float) -> tuple[MultiPolygon, MultiPolygon]:
+    """Layer i's (solid, sparse)."""
+    if area.is_empty:
+        return (MultiPolygon(), MultiPolygon())
+    uncovered = []
+    if top_layers > 0:
+        above = _covered(regions, wkb, i, i + 1, i + 1 + top_layers)
+        if above is not None:
+            uncovered.append(area.difference(above))
+    if bottom_layers > 0:
+        below = _covered(regions, wkb, i, i - bottom_layers, i)
+        if below is not None:
+            uncovered.append(area.difference(below))
+    solid = as_multipolygon(shapely.union_all(uncovered)) if uncovered else MultiPolygon()
+    if solid.is_empty:
+        return (MultiPolygon(), area)
+    solid = as_multipolygon(solid.buffer(EXPAND * width, join_style="mitre").intersection(area))
+    sparse = as_multipolygon(opening(area.difference(solid), MIN_SPARSE * width / 2))
+    solid = as_multipolygon(area.difference(sparse))
+    return (solid, sparse)

@@ -15,7 +15,8 @@ from .planes import layer_planes, mid_heights
 from .section import Slicer
 
 
-def slice_solid(spec: SolidSpec, profile, z_range: tuple[float, float] | None = None) -> list[Layer]:
+def slice_solid(spec: SolidSpec, profile, z_range: tuple[float, float] | None = None, *,
+                memo=None) -> list[Layer]:
     """The layers of the solid between z_range = (bottom, top), by default
     its own bounds, in the solid's coordinates: layer k spans planes[k]
     above the bottom.
@@ -23,8 +24,8 @@ def slice_solid(spec: SolidSpec, profile, z_range: tuple[float, float] | None = 
     The bounds come from the slicer's grids (every knot line and the lines
     through the surfaces' critical points: within the grid tolerance of the
     true extremes, closer than a tessellation's vertices) and, for a slab,
-    its base."""
-    slicer = Slicer(spec, profile.process.chord_tol_mm)
+    its base.  ``memo``: see section.Slicer (a batch of codes on one part)."""
+    slicer = Slicer(spec, profile.process.chord_tol_mm, memo=memo)
     if z_range is None:
         z_range = (spec.base_z if spec.kind == "slab" else slicer.zmin, slicer.zmax)
     lo, hi = (float(z) for z in z_range)

@@ -36,6 +36,7 @@ import shapely
 from shapely.geometry import MultiPolygon
 
 from ..errors import QR3DError
+from ..memo import MISSING, digest
 from ..parallel import map_in_order
 from . import paths
 from .infill import skin_lines, sparse_lines
@@ -240,53 +241,120 @@ def _region_perimeters(region: MultiPolygon, *, width: float, count: int) -> lis
     return [generate_perimeters(isl, width, count) for isl in polygons(region)]
 
 
-def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None) -> PrintPlan:
+def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None, memo=None) -> PrintPlan:
     """Every layer's toolpaths, raft first, in the part's frame (the raft
     below the first layer's bottom).
 
     ``avoid``: an XY area of the part frame (the QR code's square, see
-    ``code_square``) where no wall has its seam if it can have it elsewhere."""
+    ``code_square``) where no wall has its seam if it can have it elsewhere.
+    ``memo`` (a ``qr3d_slice.memo.Memo``): reuse the regions, walls and runs
+    of layers whose inputs an earlier call had (a batch of codes on one
+    part: see ``_RunKeys``); the plan is the one a call without it builds."""
     check_layers(layers)
     p = profile.process
     w = p.road_width_mm
-    regions = [prepare_region(layer.region) for layer in layers]
+    keys = None if memo is None else _RunKeys(layers, profile, avoid)
+    regions = ([prepare_region(layer.region) for layer in layers] if keys is None
+               else [memo.get_or("region", k, lambda layer=layer: prepare_region(layer.region))
+                     for layer, k in zip(layers, keys.raw)])
     if all(r.is_empty for r in regions):
         raise QR3DError(None, "$", "nothing to print: every layer is empty")
-
-    perims = map_in_order(partial(_region_perimeters, width=w, count=p.perimeters), regions)
-    infill_areas = [disjoint_union([pp.infill_area for pp in per]) for per in perims]
-    split = solid_areas(regions, infill_areas, top_layers=p.top_layers,
-                        bottom_layers=p.bottom_layers, width=w)
+    if keys is not None:
+        keys.prepared(regions)
 
     first_region = next(r for r in regions if not r.is_empty)
-    x0, y0, x1, y1 = shapely.union_all(regions).bounds
+    x0, y0, x1, y1 = (shapely.union_all(regions).bounds if keys is None else
+                      memo.get_or("bounds", keys.all, lambda: shapely.union_all(regions).bounds))
     pos = np.array([x0, y0])
     seam_at = paths.seam_target((x0, y0, x1, y1))
     if avoid is not None:
         avoid = as_multipolygon(avoid)
         avoid = None if avoid.is_empty else avoid
-    out: list[LayerToolpaths] = []
     z0 = layers[0].z_bottom
-    for raft_layer in build_raft(first_region, profile, z0):
-        roads, end = paths.order_roads(raft_layer.roads, pos)
-        moves = paths.with_travels(roads, raft_layer.footprint, pos,
-                                   retract_min=p.retract_min_travel_mm, z_hop=p.z_hop_mm)
-        out.append(LayerToolpaths(raft_layer.number, raft_layer.z, raft_layer.height,
-                                  tuple(moves), raft_layer.footprint))
-        pos = end
-    skirt = build_skirt(first_region, profile, layers[0].height)
+
+    def raft_and_skirt():
+        out, at = [], pos
+        for raft_layer in build_raft(first_region, profile, z0):
+            roads, end = paths.order_roads(raft_layer.roads, at)
+            moves = paths.with_travels(roads, raft_layer.footprint, at,
+                                       retract_min=p.retract_min_travel_mm, z_hop=p.z_hop_mm)
+            out.append(LayerToolpaths(raft_layer.number, raft_layer.z, raft_layer.height,
+                                      tuple(moves), raft_layer.footprint))
+            at = end
+        return out, at, build_skirt(first_region, profile, layers[0].height)
+
+    raft_key = None if keys is None else keys.raft(first_region, z0, pos)
+    out, start, skirt = (raft_and_skirt() if keys is None else
+                         memo.get_or("raft", raft_key, raft_and_skirt))
+    out = list(out)
     # Runs of RUN_LAYERS layers over the pool: within a run each layer starts
     # where the last ended and puts its seams behind the last's; a run starts
     # as the part does (seams at the rear).  Fixed runs, not one per core, so
     # the G-code is the same on every machine.
-    job = _Runs(layers, perims, split, regions, profile, skirt, seam_at, avoid)
-    runs = [(a, min(a + RUN_LAYERS, len(layers)), pos if a == 0 else seam_at)
+    runs = [(a, min(a + RUN_LAYERS, len(layers)), start if a == 0 else seam_at)
             for a in range(0, len(layers), RUN_LAYERS)]
-    for run in map_in_order(_build_run, runs, shared=job, min_items=2):
+    run_keys = [None] * len(runs) if keys is None else [keys.run(r, seam_at, raft_key) for r in runs]
+    built = [None] * len(runs) if keys is None else [memo.get("run", k) for k in run_keys]
+    todo = [i for i, b in enumerate(built) if b is None or b is MISSING]
+    need = sorted({i for t in todo for i in range(runs[t][0], runs[t][1])})
+
+    perims: list = [None] * len(layers)
+    if keys is None:
+        perims = map_in_order(partial(_region_perimeters, width=w, count=p.perimeters), regions)
+    else:   # look up what is known; the rest over the pool
+        for i in need:
+            perims[i] = memo.get("walls", keys.prep[i])
+        fresh = [i for i in need if perims[i] is MISSING]
+        for i, per in zip(fresh, map_in_order(partial(_region_perimeters, width=w,
+                                                      count=p.perimeters),
+                                              [regions[i] for i in fresh])):
+            perims[i] = memo.put("walls", keys.prep[i], per)
+    infill_areas = [None if per is None else disjoint_union([pp.infill_area for pp in per])
+                    for per in perims]
+    split = solid_areas(regions, infill_areas, top_layers=p.top_layers,
+                        bottom_layers=p.bottom_layers, width=w, only=need)
+
+    job = _Runs(layers, perims, split, regions, profile, skirt, seam_at, avoid)
+    for t, run in zip(todo, map_in_order(_build_run, [runs[t] for t in todo], shared=job,
+                                         min_items=2)):
+        built[t] = run if keys is None else memo.put("run", run_keys[t], run)
+    for run in built:
         out.extend(run)
     zmax = max(layer.z for layer in layers)
     return PrintPlan(layers=tuple(out), part_bounds=(x0, y0, z0, x1, y1, zmax),
                      raft_height=raft_height(profile))
+
+
+class _RunKeys:
+    """Digests of everything a run of layers is built from: its layers'
+    numbers, heights and prepared regions, and those of the skin's reach
+    around it (``top_layers`` above, ``bottom_layers`` below: the solid
+    areas look there), the place it starts, the seams' target, the area the
+    seams avoid, the profile; the first run also the skirt's region."""
+
+    def __init__(self, layers: Sequence[Layer], profile, avoid):
+        self.layers = layers
+        self.base = digest(repr(profile), None if avoid is None else shapely.to_wkb(avoid))
+        self.raw = [digest(self.base, shapely.to_wkb(layer.region)) for layer in layers]
+        self.reach = (profile.process.bottom_layers, profile.process.top_layers)
+        self.prep: list[bytes] = []
+        self.all = b""
+
+    def prepared(self, regions) -> None:
+        self.prep = [digest(self.base, shapely.to_wkb(r)) for r in regions]
+        self.all = digest(self.prep)
+
+    def raft(self, first_region, z0: float, pos) -> bytes:
+        return digest(self.base, shapely.to_wkb(first_region), z0, pos, self.layers[0].height)
+
+    def run(self, run, seam_at, raft_key: bytes) -> bytes:
+        a, b, at = run
+        below, above = self.reach
+        window = [self.prep[i] if 0 <= i < len(self.prep) else None
+                  for i in range(a - below, b + above)]
+        zs = np.array([(lt.z, lt.height) for lt in self.layers[a:b]])
+        return digest(self.base, a, b, np.asarray(at, dtype=float), seam_at, zs, window,
+                      raft_key if a == 0 else None)     # run 0 starts after the raft, with the skirt
 
 
 def code_square(part):

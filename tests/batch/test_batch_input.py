@@ -115,6 +115,7 @@ def test_manifest_resume_rule(tmp_path):
     (tmp_path / name).write_text("G1 X2\n")
     assert not again.done(7, "P7")                        # the file changed
     csv_text = (tmp_path / "manifest.csv").read_text().splitlines()
-    assert csv_text[0].startswith("row,payload,serial,file,sha256,status,readable,check_WeChatQRCode")
-    assert csv_text[1].startswith(f"7,P7,S7,{name},{sha},ok,yes,read")
+    assert csv_text[0].startswith("row,payload,serial,file,sha256,plate,slot,x_mm,y_mm,status,readable,"
+                               "check_WeChatQRCode")
+    assert csv_text[1].startswith(f"7,P7,S7,{name},{sha},,,,,ok,yes,read")   # no plate
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
