@@ -70,3 +70,20 @@ def map_in_order(fn: Callable[..., R], items: Sequence[T], *, shared=None,
     finally:
         _TASK = ()
 
+
+def one_blas_thread(fn: Callable[..., R]) -> Callable[..., R]:
+    """Run ``fn`` with BLAS (numpy's OpenBLAS) on one thread.  OpenBLAS
+    splits its sums by its thread count, so its results -- and through the
+    sections' chords a printed coordinate now and then -- depend on the
+    machine's cores; a part must slice to the same G-code everywhere, and in
+    a batch's Dask workers (which start with one BLAS thread).  qr3d's own
+    parallelism is processes and numba, not BLAS."""
+    import functools
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+    return run
+

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from .model import Part
+from .parallel import one_blas_thread
 
 Progress = Callable[[str], None]
 
@@ -31,6 +32,7 @@ class SliceResult:
     seconds: dict = field(default_factory=dict)   # stage -> wall time
 
 
+@one_blas_thread
 def embed_code(part: Part, progress: Progress = _quiet, *, until_readable: bool = False,
                memo=None):
     """The Embedding of the part's code: grooved until ob_lim is met (the
@@ -56,6 +58,7 @@ def embedded(part: Part, progress: Progress = _quiet, *, until_readable: bool = 
     return embed_code(part, progress, until_readable=until_readable, memo=memo).part
 
 
+@one_blas_thread
 def checked_solid(part: Part, tol: float, progress: Progress = _quiet):
     """The part's solid as a watertight mesh that manifold3d accepts: its
     surfaces tessellated, or its STEP B-rep meshed by Open CASCADE."""
@@ -75,6 +78,7 @@ def check_printable(gcode: str, profile, *, source: str) -> None:
     check_job(parse_job(gcode.splitlines()), limits_of(profile.printer), source=source)
 
 
+@one_blas_thread
 def slice_part(part: Part, progress: Progress = _quiet, *,
                until_readable: bool = False, memo=None) -> SliceResult:
     """``memo`` (a qr3d_slice.memo.Memo, kept across calls): reuse what an

@@ -51,3 +51,31 @@ def test_a_parallel_slice_is_the_serial_slice(tag, monkeypatch):
     for a, b in zip(one.layers, two.layers):
         assert a.region.equals_exact(b.region, 0.0)
     assert one.gcode == two.gcode
+
+
+def test_a_part_slices_with_one_blas_thread(monkeypatch):
+    """OpenBLAS's sums depend on its thread count: the pipeline pins it to
+    one thread, so a part slices to the same G-code on every machine (and in
+    a batch's workers, which Dask starts with one)."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import qr3d_slice.slicer.slicing as slicing
+    from qr3d_slice.partfile import part_from_dict
+    from qr3d_slice.pipeline import slice_part
+    from support.parts import tag_doc
+
+    seen = []
+    real = slicing.slice_solid
+
+    def spy(*args, **kwargs):
+        seen.append([i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(slicing, "slice_solid", spy)
+    part = part_from_dict(tag_doc(), file="tag.json", base_dir=None,
+                          sets=["process.layer_height_mm=0.29", "process.raft=false"])
+    with threadpool_limits(limits=2, user_api="blas"):
+        slice_part(part)
+        after = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    assert seen and all(n == 1 for n in seen[0])
+    assert after and all(n <= 2 for n in after)        # given back as it was
