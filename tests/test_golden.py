@@ -4,7 +4,8 @@ support.gcode_summary from the output of 75aa766, the tablet at its new
 Ob_lim 0.18), regenerated for issue 16: merged near-collinear points (5 um),
 G92 E0 at every layer, aligned seams kept off the code square, combed travels;
 and for issue 13: M73 progress at every layer, and layers under the minimum layer
-time slowed (the same roads, their feeds lower).  A change that means
+time slowed (the same roads, their feeds lower); then with BLAS on one thread
+(a few coordinates moved in the last printed digit).  A change that means
 to change the G-code regenerates them and says why in its commit."""
 
 import json
