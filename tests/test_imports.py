@@ -31,7 +31,8 @@ STAGES = [
     ("printer", ["printer"]),
     ("pipeline", ["qr3d_slice.pipeline"]),
     ("batch", ["qr3d_slice.batch"]),
-    ("face", ["qr3d_slice.commands", "qr3d_slice.cli", "qr3d_slice.__main__"]),
+    ("face", ["qr3d_slice.commands", "qr3d_slice.cli", "qr3d_slice.__main__",
+              "qr3d_slice.octoprint"]),
 ]
 # shared by the slicing and the toolpath stages: the small types between them
 SHARED = {"qr3d_slice.slicer.layer": "slice"}
