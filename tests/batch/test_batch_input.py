@@ -27,6 +27,7 @@ LONG = "https://acme.example/p/" + "x" * 40       # > 14 bytes: not in a version
     ("emptycell.csv", "url,serial\nSN-1,A\n,B\n", [], "row 2 (line 3): the payload (url) is empty"),
     ("col.txt", "SN-1\n", ["--column", "url"], "--column picks a column of a CSV"),
     ("nul.txt", "SN-1\nSN\x002\n", [], "line 2: holds a NUL"),
+    ("spacing.txt", "SN-1\n", ["--spacing", "4"], "--spacing applies to --plate"),
 ])
 def test_bad_lists_fail_before_any_work(name, text, extra, phrase, part, tmp_path, capsys):
     data = tmp_path / name
