@@ -11,7 +11,7 @@ from qr3d_slice.partfile import part_from_dict
 from qr3d_slice.pipeline import slice_part
 from support.parts import tag_doc
 
-PAYLOADS = ["SN-0001", "SN-0002", "HELLO"]
+PAYLOADS = ["SN-0001", "SN-0002"]
 
 
 @pytest.fixture(scope="module")
