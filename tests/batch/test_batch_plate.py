@@ -11,6 +11,7 @@ import pytest
 from qr3d_slice.batch.plate import Slot, merge, slots
 from qr3d_slice.cli import main
 from qr3d_slice.roads import read_roads
+from support.batch_parts import set_args, small_doc
 
 PAYLOADS = ["SN-1", "SN-22", "SN-333"]
 BED = ["--set", "printer.bed_x_mm=90", "--set", "printer.bed_y_mm=50"]   # room for two
@@ -29,15 +30,24 @@ def _reads(part_path, payload, roads, fast):
     return {d.text for d in res.results if d.text is not None}
 
 
-@pytest.fixture
-def plated(part, fast, tmp_path, capsys):
-    data = tmp_path / "serials.txt"
+@pytest.fixture(scope="module")
+def module_part(tmp_path_factory):
+    """The batch tests' small part, once for the module."""
+    p = tmp_path_factory.mktemp("plate-part") / "part.json"
+    p.write_text(json.dumps(small_doc()))
+    return p
+
+
+@pytest.fixture(scope="module")
+def plated(module_part, tmp_path_factory):
+    """One batch onto plates for the module's tests (none of them changes it)."""
+    tmp = tmp_path_factory.mktemp("plated")
+    data = tmp / "serials.txt"
     data.write_text("\n".join(PAYLOADS) + "\n")
-    out = tmp_path / "out"
-    argv = ["batch", str(part), "--data", str(data), "-o", str(out), "--workers", "0",
-            "--plate", "--spacing", "4", "--png", *fast, *BED]
+    out = tmp / "out"
+    argv = ["batch", str(module_part), "--data", str(data), "-o", str(out), "--workers", "0",
+            "--plate", "--spacing", "4", "--png", *set_args(), *BED]
     assert main(argv) == 0
-    capsys.readouterr()
     recs = [json.loads(x) for x in (out / "manifest.jsonl").read_text().splitlines()]
     return out, recs, argv
 
@@ -54,12 +64,12 @@ def test_two_plates_for_three_codes(plated):
     assert text.count(";PLATE_PART:") == 2 and "payload 'SN-22'" in text
 
 
-def test_each_code_reads_where_the_manifest_puts_it(plated, part, fast):
+def test_each_code_reads_where_the_manifest_puts_it(plated, module_part, fast):
     out, recs, _ = plated
     for r in recs:
         roads = dataclasses.replace(read_roads((out / r["file"]).read_text()),
                                     placement=tuple(r["placement"]))
-        assert _reads(part, r["payload"], roads, fast) == {r["payload"]}, r["row"]
+        assert _reads(module_part, r["payload"], roads, fast) == {r["payload"]}, r["row"]
         # its code's centre is on the bed where the manifest says: inside its slot's half
         assert 0 < r["x_mm"] < 90 and 0 < r["y_mm"] < 50
     a, b = recs[0], recs[1]
