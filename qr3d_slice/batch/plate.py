@@ -166,10 +166,8 @@ class PlateWriter:
         (and picture) with its codes that read."""
         from ..gcode import Placement, write_gcode
         plans = [_plan(r) for r in members]
-        foot = footprint(plans[0])
-        for p in plans[1:]:
-            f = footprint(p)
-            foot = (min(foot[0], f[0]), min(foot[1], f[1]), max(foot[2], f[2]), max(foot[3], f[3]))
+        feet = np.array([footprint(p) for p in plans])
+        foot = (*feet[:, :2].min(axis=0), *feet[:, 2:].max(axis=0))
         pr, proc = self.o.profile.printer, self.o.profile.process
         places = slots(foot, pr.bed_x_mm, pr.bed_y_mm, self.o.spacing)
         if len(places) < len(members):
@@ -197,7 +195,7 @@ class PlateWriter:
         outputs = [(self.folder / name, data)]
         if self.png:
             outputs.append((self.folder / name.replace(".gcode", ".png"),
-                            plate_picture(plans, places, members, pr)))
+                            plate_picture(plans, feet, places, members, pr)))
         for f in fields.values():
             f["file"] = name
         return outputs, fields
@@ -216,7 +214,7 @@ def _centre(square) -> tuple[float | None, float | None]:
     return float(pts[:, 0].mean()), float(pts[:, 1].mean())
 
 
-def plate_picture(plans, places, members, printer, px_per_mm: float = 4.0) -> bytes:
+def plate_picture(plans, feet, places, members, printer, px_per_mm: float = 4.0) -> bytes:
     """The bed from above: each part's first layer and its code's square,
     labelled with its row and payload (PNG)."""
     import cv2
@@ -228,14 +226,13 @@ def plate_picture(plans, places, members, printer, px_per_mm: float = 4.0) -> by
         xy = np.asarray(xy, dtype=float)
         return np.stack([xy[:, 0] * px_per_mm, h - 1 - xy[:, 1] * px_per_mm], axis=1).round().astype(np.int32)
 
-    for plan, s, r in zip(plans, places, members):
+    for plan, (x0, y0, _, _), s, r in zip(plans, feet, places, members):
         d = np.array([s.dx, s.dy])
         first = next((lt for lt in plan.layers if lt.number == 0), plan.layers[0])
         for road in first.roads:
             cv2.polylines(img, [px(road.points + d)], False, (150, 150, 150), 1)
         if r.get("code_square"):
             cv2.polylines(img, [px(np.asarray(r["code_square"]) + d)], True, (0, 0, 0), 2)
-        x0, y0, x1, y1 = footprint(plan)
         label = f"{r['row']}: {r['payload']}"[:40]
         org = px([[x0 + s.dx + 1, y0 + s.dy + 1]])[0]
         cv2.putText(img, label, (int(org[0]), int(org[1])), cv2.FONT_HERSHEY_SIMPLEX,
