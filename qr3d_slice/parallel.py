@@ -50,25 +50,44 @@ def _run(item):
     return fn(item) if shared is None else fn(shared, item)
 
 
+def costliest_first(cost: Sequence[float]) -> list[int]:
+    """The items' indices by falling cost (ties in their order).  Handed
+    out one at a time in this order, the long items start first and the
+    short ones fill the workers' ends (longest-processing-time first): no
+    worker is left alone with a long item while the others idle."""
+    return sorted(range(len(cost)), key=lambda i: -cost[i])
+
+
 def map_in_order(fn: Callable[..., R], items: Sequence[T], *, shared=None,
-                 jobs: int | None = None, min_items: int = MIN_ITEMS) -> list[R]:
+                 jobs: int | None = None, min_items: int = MIN_ITEMS,
+                 cost: Sequence[float] | None = None) -> list[R]:
     """[fn(x) for x in items] -- or [fn(shared, x) ...] -- over `jobs`
     processes (default: workers()), serial where there is one core, few
     items, or no fork.  `shared` reaches the workers by the fork itself,
-    never pickled (a slicer with its grids); fn and the items are pickled."""
+    never pickled (a slicer with its grids); fn and the items are pickled.
+    ``cost``: an estimate per item; the items then go out one by one,
+    costliest first (uneven items: a layer of QR grooves costs ten plain
+    ones), else in a few even chunks per worker."""
     global _TASK
     jobs = workers() if jobs is None else int(jobs)
     items = list(items)
     if jobs <= 1 or len(items) < min_items or "fork" not in multiprocessing.get_all_start_methods():
         return [fn(x) if shared is None else fn(shared, x) for x in items]
     jobs = min(jobs, len(items))
-    chunk = max(1, len(items) // (4 * jobs))      # a few chunks per worker: even load
+    if cost is None:
+        order, chunk = list(range(len(items))), max(1, len(items) // (4 * jobs))
+    else:
+        order, chunk = costliest_first(list(cost)), 1
     _TASK = (fn, shared)
     try:   # the workers fork at the first submit, after _TASK is set
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as ex:
-            return list(ex.map(_run, items, chunksize=chunk))
+            done = list(ex.map(_run, [items[i] for i in order], chunksize=chunk))
     finally:
         _TASK = ()
+    out: list = [None] * len(items)
+    for i, r in zip(order, done):
+        out[i] = r
+    return out
 
 
 def one_blas_thread(fn: Callable[..., R]) -> Callable[..., R]:

@@ -72,11 +72,33 @@ def opening(geom, r: float):
     return shapely.remove_repeated_points(shrunk.buffer(r, **MITRE).intersection(geom), 1e-9)
 
 
+_POLYGONAL = (shapely.GeometryType.POLYGON, shapely.GeometryType.MULTIPOLYGON)
+
+
+def polygon_parts(geoms) -> np.ndarray:
+    """The non-empty polygons of areal geometries, in order, as an array:
+    those of ``as_multipolygon`` of each, without a Python step per polygon
+    (the gaps of a QR layer's walls are thousands of corner slivers)."""
+    geoms = list(geoms)
+    if not geoms:
+        return np.empty(0, dtype=object)
+    arr = np.empty(len(geoms), dtype=object)
+    arr[:] = geoms
+    if not np.isin(shapely.get_type_id(arr), _POLYGONAL).all():   # collections: as_multipolygon sorts them
+        arr[:] = [as_multipolygon(g) for g in geoms]
+    parts = shapely.get_parts(arr)
+    return parts[~shapely.is_empty(parts)]
+
+
+def multipolygon(parts) -> MultiPolygon:
+    """A MultiPolygon of polygons (an array), MultiPolygon(list(parts))'s."""
+    return shapely.multipolygons(parts) if len(parts) else MultiPolygon()
+
+
 def disjoint_union(geoms) -> MultiPolygon:
     """The polygons of geometries known not to overlap, as one MultiPolygon
     (no union computed)."""
-    parts = [p for g in geoms for p in as_multipolygon(g).geoms]
-    return MultiPolygon(parts) if parts else MultiPolygon()
+    return multipolygon(polygon_parts(geoms))
 
 
 def loops_of(geom) -> list[np.ndarray]:
@@ -140,8 +162,8 @@ def generate_perimeters(region, width: float, count: int) -> Perimeters:
     # the gaps of successive loops are disjoint (a road lies between them):
     # collect them without a union, drop the corner slivers, then open
     min_w = MIN_GAP * w
-    pieces = disjoint_union(gaps)
-    pieces = MultiPolygon([g for g in pieces.geoms if g.area >= 0.25 * min_w * min_w])
+    pieces = polygon_parts(gaps)
+    pieces = multipolygon(pieces[shapely.area(pieces) >= 0.25 * min_w * min_w])
     gap_area = as_multipolygon(opening(pieces, min_w / 2 * 0.999))
     fill = tuple(gap_fill_roads(gap_area, MIN_GAP * w, MAX_GAP * w, w)) if not gap_area.is_empty else ()
     return Perimeters(walls=tuple(walls), gap_fill=fill, infill_area=infill,

@@ -2,7 +2,7 @@
 
     layers (from the slicer)
       -> perimeters.generate_perimeters  walls, gap fill, infill area (per island)
-      -> skin.solid_areas                solid / sparse split of each infill area
+      -> skin.split_layer                solid / sparse split of each infill area
       -> infill.skin_lines / sparse_lines zigzag hatch polylines
       -> raft.build_raft / build_skirt
       -> paths.order_paths / with_travels print order, travels, retraction
@@ -44,7 +44,7 @@ from .layer import (Feature, Layer, LayerToolpaths, PrintPlan, Road, as_multipol
                     polygons)
 from .perimeters import MITRE, Perimeters, disjoint_union, generate_perimeters
 from .raft import build_raft, build_skirt, raft_height
-from .skin import solid_areas
+from .skin import cover_windows, split_layer, window_cover
 
 REGION_TOLERANCE = 0.005  # mm the slicer's regions are simplified by (1/80 road)
 INFILL_OVERLAP = 0.15   # x road width: sparse infill reaches this far into the wall around it
@@ -99,25 +99,70 @@ def check_layers(layers: Sequence[Layer]) -> None:
         prev = layer.z
 
 
-def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
-                  profile, layer_number: int, height: float, first_layer: bool,
-                  start, seam_at=None, avoid=None) -> tuple[list[Road], np.ndarray]:
-    """The roads of one island in print order, and where they end."""
-    p = profile.process
-    w = p.road_width_mm
-    pos = np.asarray(start, dtype=float)
-    out: list[Road] = []
+# A group of roads of one kind, before their order: (feature, polylines,
+# widths -- one per polyline, a float or per-segment widths --, closed,
+# seams: loops that start at their seams)
+Group = tuple[Feature, list, list, bool, bool]
 
-    def add(feature: Feature, polylines, widths, closed: bool, seams: bool = False):
-        """Order and append roads; ``widths``: one per polyline, a float or
-        an array of per-segment widths (gap fill, already as simple as its
-        widths allow).  ``seams``: loops start at their seams."""
-        nonlocal pos
+
+def island_groups(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
+                  width: float, profile, layer_number: int) -> list[Group]:
+    """The road groups of one island in print order, simplified: all that
+    does not depend on where the nozzle is (so a worker finds them with the
+    layer's walls; only their seams and order wait for the previous layer)."""
+    p = profile.process
+    w = width
+    out: list[Group] = []
+
+    def group(feature: Feature, polylines, widths, closed: bool, seams: bool = False):
         if not polylines:
             return
-        speed = feature_speed(feature, profile, first_layer)
-        if not any(np.ndim(wd) for wd in widths):
+        if not any(np.ndim(wd) for wd in widths):    # gap fill is as simple as its widths allow
             polylines = paths.simplify_paths(polylines, closed)
+        out.append((feature, list(polylines), list(widths), closed, seams))
+
+    for depth, loops in enumerate(per.walls):
+        feature = Feature.WALL_OUTER if depth == 0 else Feature.WALL_INNER
+        group(feature, list(loops), [w] * len(loops), True, seams=True)
+    if per.narrow_loops:
+        group(Feature.WALL_INNER, list(per.narrow_loops), [w] * len(per.narrow_loops), True)
+    if per.gap_fill:
+        group(Feature.GAP_FILL, [xy for xy, _ in per.gap_fill], [wd for _, wd in per.gap_fill], False)
+    for feature, area in ((Feature.SKIN, solid), (Feature.FILL, sparse)):
+        area = as_multipolygon(area)
+        if area.is_empty:
+            continue
+        if feature is Feature.SKIN:
+            # an outline first (it fills the corners and edges that the round
+            # ends of hatch lines leave notched); parts too narrow to hatch
+            # are filled concentrically, like the island's own narrow parts
+            sk = generate_perimeters(area, w, SKIN_WALLS)
+            loops = [loop for depth in sk.walls for loop in depth] + list(sk.narrow_loops)
+            group(feature, loops, [w] * len(loops), True)
+            if sk.gap_fill:
+                group(Feature.GAP_FILL, [xy for xy, _ in sk.gap_fill],
+                      [wd for _, wd in sk.gap_fill], False)
+            area = sk.infill_area
+            if area.is_empty:
+                continue
+        overlap = SKIN_OVERLAP if feature is Feature.SKIN else INFILL_OVERLAP
+        clip = as_multipolygon(area.buffer(-(0.5 - overlap) * w, **MITRE))
+        if feature is Feature.SKIN:
+            segs = skin_lines(clip, w, layer_number)
+        else:
+            segs = sparse_lines(clip, w, p.infill_density, p.infill_pattern,
+                                p.infill_angle_deg, layer_number)
+        group(feature, list(segs), [w] * len(segs), False)
+    return out
+
+
+def _island_roads(groups: Sequence[Group], *, profile, height: float, first_layer: bool,
+                  start, seam_at=None, avoid=None) -> tuple[list[Road], np.ndarray]:
+    """The roads of one island's groups in print order, and where they end."""
+    pos = np.asarray(start, dtype=float)
+    out: list[Road] = []
+    for feature, polylines, widths, closed, seams in groups:
+        speed = feature_speed(feature, profile, first_layer)
         fixed = None
         if seams and closed and seam_at is not None:
             polylines = paths.place_seams(polylines, seam_at, avoid, SEAM_MARGIN)
@@ -130,44 +175,44 @@ def _island_roads(per: Perimeters, solid: MultiPolygon, sparse: MultiPolygon, *,
                 roads.append(Road(xy, float(wd), height, feature, speed, closed))
         ordered, pos = paths.order_roads(roads, pos, fixed)
         out.extend(ordered)
-
-    for depth, loops in enumerate(per.walls):
-        feature = Feature.WALL_OUTER if depth == 0 else Feature.WALL_INNER
-        add(feature, list(loops), [w] * len(loops), True, seams=True)
-    if per.narrow_loops:
-        add(Feature.WALL_INNER, list(per.narrow_loops), [w] * len(per.narrow_loops), True)
-    if per.gap_fill:
-        add(Feature.GAP_FILL, [xy for xy, _ in per.gap_fill], [wd for _, wd in per.gap_fill], False)
-    for feature, area in ((Feature.SKIN, solid), (Feature.FILL, sparse)):
-        area = as_multipolygon(area)
-        if area.is_empty:
-            continue
-        if feature is Feature.SKIN:
-            # an outline first (it fills the corners and edges that the round
-            # ends of hatch lines leave notched); parts too narrow to hatch
-            # are filled concentrically, like the island's own narrow parts
-            sk = generate_perimeters(area, w, SKIN_WALLS)
-            loops = [loop for depth in sk.walls for loop in depth] + list(sk.narrow_loops)
-            add(feature, loops, [w] * len(loops), True)
-            if sk.gap_fill:
-                add(Feature.GAP_FILL, [xy for xy, _ in sk.gap_fill],
-                    [wd for _, wd in sk.gap_fill], False)
-            area = sk.infill_area
-            if area.is_empty:
-                continue
-        overlap = SKIN_OVERLAP if feature is Feature.SKIN else INFILL_OVERLAP
-        clip = as_multipolygon(area.buffer(-(0.5 - overlap) * w, **MITRE))
-        if feature is Feature.SKIN:
-            segs = skin_lines(clip, w, layer_number)
-        else:
-            segs = sparse_lines(clip, w, p.infill_density, p.infill_pattern,
-                                p.infill_angle_deg, layer_number)
-        add(feature, list(segs), [w] * len(segs), False)
     return out, pos
 
 
-def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
-                sparse: MultiPolygon, profile, start, *, number: int | None = None,
+@dataclass(frozen=True, eq=False)
+class LayerWork:
+    """What a layer's toolpaths are made of before their order: its walls
+    (per island), its road groups (per island, see ``island_groups``) and
+    the area travels comb through."""
+    perims: list[Perimeters]
+    groups: list[list[Group]]
+    comb: MultiPolygon
+
+    def cost(self) -> int:
+        """Points to order and comb: what building the layer costs."""
+        return sum(len(xy) for isl in self.groups for g in isl for xy in g[1])
+
+
+def plan_layer(region: MultiPolygon, perims: list[Perimeters] | None, solid_sparse, *,
+               profile, number: int) -> LayerWork:
+    """A layer's ``LayerWork`` from its prepared region, its walls (None:
+    found here) and its split: a (solid, sparse) pair, or a function of the
+    layer's infill area giving it."""
+    p = profile.process
+    w = p.road_width_mm
+    if perims is None:
+        perims = _region_perimeters(region, width=w, count=p.perimeters)
+    if callable(solid_sparse):
+        solid_sparse = solid_sparse(disjoint_union([pp.infill_area for pp in perims]))
+    solid, sparse = solid_sparse
+    groups = []
+    for isl, per in zip(polygons(region), perims):
+        s_k = solid.intersection(isl) if not solid.is_empty else solid
+        f_k = sparse.intersection(isl) if not sparse.is_empty else sparse
+        groups.append(island_groups(per, s_k, f_k, width=w, profile=profile, layer_number=number))
+    return LayerWork(perims, groups, disjoint_union([per.comb_area for per in perims]))
+
+
+def build_layer(layer: Layer, work: LayerWork, profile, start, *, number: int | None = None,
                 region: MultiPolygon | None = None,
                 extra_first: Sequence[Road] = (), seam_at=None,
                 avoid=None) -> tuple[LayerToolpaths, np.ndarray]:
@@ -187,18 +232,12 @@ def build_layer(layer: Layer, perims: list[Perimeters], solid: MultiPolygon,
     islands = polygons(region)
     entries = [np.asarray(isl.exterior.coords)[:-1] for isl in islands]
     for k in paths.order_islands(entries, pos):
-        isl = islands[k]
-        per = perims[k]
-        s_k = solid.intersection(isl) if not solid.is_empty else solid
-        f_k = sparse.intersection(isl) if not sparse.is_empty else sparse
-        r, pos = _island_roads(per, s_k, f_k, profile=profile, layer_number=number,
-                               height=layer.height, first_layer=first, start=pos,
-                               seam_at=seam_at, avoid=avoid)
+        r, pos = _island_roads(work.groups[k], profile=profile, height=layer.height,
+                               first_layer=first, start=pos, seam_at=seam_at, avoid=avoid)
         roads += r
     p = profile.process
-    comb = disjoint_union([per.comb_area for per in perims])
     moves = paths.with_travels(roads, region, start, retract_min=p.retract_min_travel_mm,
-                               z_hop=p.z_hop_mm, comb=[comb, region])
+                               z_hop=p.z_hop_mm, comb=[work.comb, region])
     return LayerToolpaths(number, layer.z, layer.height, tuple(moves), region), pos
 
 
@@ -206,11 +245,27 @@ RUN_LAYERS = 24     # layers a worker builds in a row (see build_toolpaths)
 
 
 @dataclass(frozen=True)
+class _Plans:
+    """What every layer's ``plan_layer`` needs (reaches the workers by the fork)."""
+    regions: list
+    wkb: list
+    covers: dict            # the skin's window covers (skin.window_cover)
+    perims: list            # known walls (a memo's), else None
+    profile: object
+
+
+def _plan_one(job: _Plans, i: int) -> LayerWork:
+    p = job.profile.process
+    split = partial(split_layer, job.regions, job.wkb, i, top_layers=p.top_layers,
+                    bottom_layers=p.bottom_layers, width=p.road_width_mm, covers=job.covers)
+    return plan_layer(job.regions[i], job.perims[i], split, profile=job.profile, number=i)
+
+
+@dataclass(frozen=True)
 class _Runs:
     """What every run of layers needs (reaches the workers by the fork)."""
     layers: Sequence[Layer]
-    perims: list
-    split: list
+    work: list
     regions: list
     profile: object
     skirt: Sequence[Road]
@@ -223,8 +278,7 @@ def _build_run(job: _Runs, run) -> list[LayerToolpaths]:
     a, b, pos = run
     seam_at, out = job.seam_at, []
     for i in range(a, b):
-        solid, sparse = job.split[i]
-        lt, pos = build_layer(job.layers[i], job.perims[i], solid, sparse, job.profile, pos,
+        lt, pos = build_layer(job.layers[i], job.work[i], job.profile, pos,
                               number=i, region=job.regions[i],
                               extra_first=job.skirt if i == 0 else (), seam_at=seam_at,
                               avoid=job.avoid)
@@ -237,7 +291,7 @@ def _build_run(job: _Runs, run) -> list[LayerToolpaths]:
 
 
 def _region_perimeters(region: MultiPolygon, *, width: float, count: int) -> list[Perimeters]:
-    """One layer's walls per island (a worker's task: see parallel.map_in_order)."""
+    """One layer's walls per island."""
     return [generate_perimeters(isl, width, count) for isl in polygons(region)]
 
 
@@ -263,8 +317,9 @@ def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None, memo=None) 
         keys.prepared(regions)
 
     first_region = next(r for r in regions if not r.is_empty)
-    x0, y0, x1, y1 = (shapely.union_all(regions).bounds if keys is None else
-                      memo.get_or("bounds", keys.all, lambda: shapely.union_all(regions).bounds))
+    # the regions' bounds, not their union's (the same box to 1e-11 mm, in
+    # no time: a union of every layer took a tenth of a second)
+    x0, y0, x1, y1 = (float(v) for v in shapely.total_bounds(regions))
     pos = np.array([x0, y0])
     seam_at = paths.seam_target((x0, y0, x1, y1))
     if avoid is not None:
@@ -298,25 +353,33 @@ def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None, memo=None) 
     todo = [i for i, b in enumerate(built) if b is None or b is MISSING]
     need = sorted({i for t in todo for i in range(runs[t][0], runs[t][1])})
 
-    perims: list = [None] * len(layers)
-    if keys is None:
-        perims = map_in_order(partial(_region_perimeters, width=w, count=p.perimeters), regions)
-    else:   # look up what is known; the rest over the pool
+    # Each layer's walls, skin split and road groups over the pool, the
+    # layers of QR grooves (many vertices) first; then the runs, the
+    # costliest first.  Both are pure: the order of the work changes nothing.
+    known: list = [None] * len(layers)
+    if keys is not None:
         for i in need:
-            perims[i] = memo.get("walls", keys.prep[i])
-        fresh = [i for i in need if perims[i] is MISSING]
-        for i, per in zip(fresh, map_in_order(partial(_region_perimeters, width=w,
-                                                      count=p.perimeters),
-                                              [regions[i] for i in fresh])):
-            perims[i] = memo.put("walls", keys.prep[i], per)
-    infill_areas = [None if per is None else disjoint_union([pp.infill_area for pp in per])
-                    for per in perims]
-    split = solid_areas(regions, infill_areas, top_layers=p.top_layers,
-                        bottom_layers=p.bottom_layers, width=w, only=need)
+            hit = memo.get("walls", keys.prep[i])
+            known[i] = None if hit is MISSING else hit
+    want = list(range(len(layers))) if keys is None else need
+    wkb = [shapely.to_wkb(r) for r in regions]
+    windows = cover_windows(wkb, want, top_layers=p.top_layers, bottom_layers=p.bottom_layers)
+    size = [shapely.get_num_coordinates(r) for r in regions]
+    covers = dict(zip(windows, map_in_order(window_cover, windows, shared=regions,
+                                            cost=[sum(size[lo:hi]) for lo, hi in windows])))
+    plans = _Plans(regions, wkb, covers, known, profile)
+    work: list = [None] * len(layers)
+    for i, wk in zip(want, map_in_order(_plan_one, want, shared=plans,
+                                        cost=[size[i] for i in want])):
+        work[i] = wk
+        if keys is not None and known[i] is None:
+            memo.put("walls", keys.prep[i], wk.perims)
 
-    job = _Runs(layers, perims, split, regions, profile, skirt, seam_at, avoid)
+    job = _Runs(layers, work, regions, profile, skirt, seam_at, avoid)
     for t, run in zip(todo, map_in_order(_build_run, [runs[t] for t in todo], shared=job,
-                                         min_items=2)):
+                                         min_items=2,
+                                         cost=[sum(work[i].cost() for i in range(*runs[t][:2]))
+                                               for t in todo])):
         built[t] = run if keys is None else memo.put("run", run_keys[t], run)
     for run in built:
         out.extend(run)
@@ -338,11 +401,9 @@ class _RunKeys:
         self.raw = [digest(self.base, shapely.to_wkb(layer.region)) for layer in layers]
         self.reach = (profile.process.bottom_layers, profile.process.top_layers)
         self.prep: list[bytes] = []
-        self.all = b""
 
     def prepared(self, regions) -> None:
         self.prep = [digest(self.base, shapely.to_wkb(r)) for r in regions]
-        self.all = digest(self.prep)
 
     def raft(self, first_region, z0: float, pos) -> bytes:
         return digest(self.base, shapely.to_wkb(first_region), z0, pos, self.layers[0].height)

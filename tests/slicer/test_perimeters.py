@@ -149,3 +149,24 @@ def test_circle_walls_follow_the_edge():
     per = generate_perimeters(disc, W, 2)
     r = np.hypot(*per.walls[0][0].T)
     assert np.allclose(r, 5 - W / 2, atol=0.01)
+
+
+def test_polygon_parts_are_as_multipolygons_parts():
+    """polygon_parts / multipolygon (vectorised) give disjoint_union what the
+    polygons of as_multipolygon of each geometry give, in order."""
+    import numpy as np
+    import shapely
+    from shapely.geometry import GeometryCollection, LineString, MultiPolygon, Polygon
+
+    from qr3d_slice.slicer.layer import as_multipolygon
+    from qr3d_slice.slicer.perimeters import disjoint_union, multipolygon, polygon_parts
+    a, b, c = box(0, 0, 1, 1), box(2, 0, 3, 1), box(4, 0, 5, 1).difference(box(4.2, 0.2, 4.8, 0.8))
+    cases = [[a, MultiPolygon([b, c])], [MultiPolygon(), a, Polygon(), None, b],
+             [GeometryCollection([a, LineString([(0, 0), (1, 1)])]), c], []]
+    for geoms in cases:
+        want = [p for g in geoms for p in as_multipolygon(g).geoms]
+        got = polygon_parts(geoms)
+        assert len(got) == len(want) and all(x.equals_exact(y, 0.0) for x, y in zip(got, want))
+        assert disjoint_union(geoms).equals_exact(MultiPolygon(want) if want else MultiPolygon(), 0.0)
+    assert multipolygon(np.empty(0, dtype=object)).is_empty
+    assert shapely.get_num_geometries(multipolygon(polygon_parts([a, b]))) == 2

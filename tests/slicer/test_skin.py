@@ -53,3 +53,37 @@ def test_groove_floors_are_solid():
 def test_no_skin_settings():
     out = split([box(0, 0, 5, 5)] * 3, top=0, bottom=0)
     assert all(s.is_empty for s, _ in out)
+
+
+def test_one_layers_split_is_solid_areas_entry():
+    """split_layer (one layer, from its own infill area: what a worker
+    computes with the layer's walls) is exactly solid_areas' entry."""
+    from qr3d_slice.slicer.skin import split_layer
+    big, small = box(0, 0, 20, 10), box(0, 0, 10, 10)
+    regions = [as_multipolygon(r) for r in [big] * 4 + [small] * 4]
+    infill = [as_multipolygon(r.buffer(-0.8, join_style="mitre")) for r in regions]
+    whole = solid_areas(regions, infill, top_layers=2, bottom_layers=2, width=W)
+    wkb = [shapely.to_wkb(r) for r in regions]
+    for i in range(len(regions)):
+        one = split_layer(regions, wkb, i, infill[i], top_layers=2, bottom_layers=2, width=W)
+        assert one[0].equals_exact(whole[i][0], 0.0) and one[1].equals_exact(whole[i][1], 0.0), i
+
+
+def test_cover_windows_are_each_needed_window_once():
+    """With as many top as bottom layers, the window above layer i is the one
+    below layer i + top + 1: computed once; windows all of layer i's own
+    region, or beyond the part, are not computed at all."""
+    from qr3d_slice.slicer.skin import _needs_cover, cover_windows, window_cover
+    regions = [as_multipolygon(box(0, 0, 10 - 0.5 * (k % 3), 10)) for k in range(12)]
+    wkb = [shapely.to_wkb(r) for r in regions]
+    wins = cover_windows(wkb, range(12), top_layers=3, bottom_layers=3)
+    assert len(wins) == len(set(wins))
+    wanted = {(lo, hi) for i in range(12) for lo, hi in ((i + 1, i + 4), (i - 3, i))
+              if _needs_cover(wkb, i, lo, hi)}
+    assert set(wins) == wanted and len(wins) < 2 * 12
+    assert all(0 <= lo and hi <= 12 for lo, hi in wins)
+    cover = window_cover(regions, (2, 5))
+    assert cover.equals_exact(as_multipolygon(shapely.intersection_all(regions[2:5])), 0.0)
+    same = [as_multipolygon(box(0, 0, 5, 5))] * 6
+    assert cover_windows([shapely.to_wkb(r) for r in same], range(6), top_layers=2,
+                         bottom_layers=2) == []
