@@ -9,8 +9,8 @@ dark when the printed top at its centre (the highest road within 0.3 l_m)
 is more than 0.5 l_m below it.  100 % of the modules must match the code's
 matrix, on the wave and on the tablet.
 
-Layers are 0.19 mm (one of the profile's offered heights) to keep the
-slicing short; the assertion is the issue's, unweakened.
+The G-code is `qr3d slice examples/NAME.json`'s, at the example's own
+settings: the one the golden test checks (made once per session).
 """
 
 from __future__ import annotations
@@ -24,22 +24,17 @@ from scipy.interpolate import LinearNDInterpolator
 
 from qr3d_slice.embed.pipeline import embed
 from qr3d_slice.partfile import part_from_dict
-from qr3d_slice.pipeline import slice_part
 from qr3d_slice.roads import read_roads, top_height
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-LAYER_MM = 0.19
 SAMPLE_R = 0.3      # l_m: the window around a module's centre (max height)
 DARK_DEPTH = 0.5    # l_m: deeper than this below the local top is dark
 RASTER_PER_MODULE = 10
 
 
-def _part(name: str, **qr):
+def _part(name: str):
     path = EXAMPLES / f"{name}.json"
-    doc = json.loads(path.read_text())
-    doc["qr"].update(qr)
-    return part_from_dict(doc, file=str(path), base_dir=path.parent, path=path,
-                          sets=[f"process.layer_height_mm={LAYER_MM}"])
+    return part_from_dict(json.loads(path.read_text()), file=str(path), base_dir=path.parent, path=path)
 
 
 def _surface_over(emb, x, y) -> np.ndarray:
@@ -57,13 +52,9 @@ def _surface_over(emb, x, y) -> np.ndarray:
     return emb.frame.to_world(x, y, zloc)
 
 
-def classify(name: str, **qr) -> dict:
-    part = _part(name, **qr)
-    emb = embed(part)
-    res = slice_part(emb.part)      # the embedded part keeps the --set layer height
-    roads = read_roads(res.gcode)
-    pl = res.placement
-    assert roads.placement == pytest.approx((pl.dx, pl.dy, pl.dz), abs=1e-3)
+def classify(name: str, gcode: Path) -> dict:
+    emb = embed(_part(name))        # the embedding the slice made (it is deterministic)
+    roads = read_roads(gcode.read_text())
 
     lm = emb.grid.module_mm
     cx, cy = emb.grid.module_centres()
@@ -93,29 +84,18 @@ def classify(name: str, **qr) -> dict:
     return dict(name=name, lm=lm, n=want.size, match=float((dark == want).mean()),
                 wrong=np.argwhere(dark != want), depth=depth, want=want,
                 black_min=float(depth[want].min()), white_max=float(depth[~want].max()),
-                white_min=float(depth[~want].min()), seconds=res.seconds)
-
-
-@pytest.fixture(scope="module")
-def wave():
-    return classify("wave")
-
-
-@pytest.fixture(scope="module")
-def tablet():
-    return classify("tablet", ob_lim=0.2)
+                white_min=float(depth[~want].min()))
 
 
 def _report(c):
     print(f"\n{c['name']}: {c['n']} modules of {c['lm']:g} mm, {100 * c['match']:.2f} % right; "
           f"black depth >= {c['black_min']:.3f} mm, white depth {c['white_min']:.3f} .. "
-          f"{c['white_max']:.3f} mm (threshold {DARK_DEPTH * c['lm']:.3f} mm); "
-          f"stages {', '.join(f'{k} {v:.1f} s' for k, v in c['seconds'].items())}")
+          f"{c['white_max']:.3f} mm (threshold {DARK_DEPTH * c['lm']:.3f} mm)")
 
 
 @pytest.mark.parametrize("which", ["wave", "tablet"])
-def test_every_module_survives(which, request):
-    c = request.getfixturevalue(which)
+def test_every_module_survives(which, example_gcode):
+    c = classify(which, example_gcode(which))
     _report(c)
     assert c["match"] == 1.0, (
         f"{len(c['wrong'])} modules misread at [row, col] {c['wrong'][:10].tolist()}; "

@@ -13,18 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from qr3d_slice.cli import main
 from support.gcode_summary import differences, summary
 
 HERE = Path(__file__).resolve().parent
-EXAMPLES = HERE.parent / "examples"
 
 
 @pytest.mark.parametrize("name", ["wave", "puck", "tablet"])
-def test_example_gcode_is_the_golden_one(name, tmp_path, capsys):
-    out = tmp_path / f"{name}.gcode"
-    assert main(["slice", str(EXAMPLES / f"{name}.json"), "-o", str(out)]) == 0
-    capsys.readouterr()
+def test_example_gcode_is_the_golden_one(name, example_gcode):
+    out = example_gcode(name)
     want = json.loads((HERE / "golden" / f"{name}.json").read_text())
     got = summary(out.read_text())
     assert not differences(got, want), "\n".join(differences(got, want)[:20])

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 
 import pytest
-from support.parts import tag_doc
+from support.batch_parts import small_doc
 
 from qr3d_slice import parallel
 from qr3d_slice.partfile import part_from_dict
@@ -38,15 +38,15 @@ def test_the_work_runs_in_other_processes():
 
 
 @pytest.fixture(scope="module")
-def tag():
-    return embedded(part_from_dict(tag_doc(), sets=["process.layer_height_mm=0.19"]))
+def small():
+    return embedded(part_from_dict(small_doc(), sets=["process.layer_height_mm=0.19", "process.infill_density=0.1"]))
 
 
-def test_a_parallel_slice_is_the_serial_slice(tag, monkeypatch):
+def test_a_parallel_slice_is_the_serial_slice(small, monkeypatch):
     monkeypatch.setattr(parallel, "workers", lambda: 2)
-    two = slice_part(tag)
+    two = slice_part(small)
     monkeypatch.setattr(parallel, "workers", lambda: 1)
-    one = slice_part(tag)
+    one = slice_part(small)
     assert len(one.layers) == len(two.layers) > 20
     for a, b in zip(one.layers, two.layers):
         assert a.region.equals_exact(b.region, 0.0)
@@ -62,7 +62,6 @@ def test_a_part_slices_with_one_blas_thread(monkeypatch):
     import qr3d_slice.slicer.slicing as slicing
     from qr3d_slice.partfile import part_from_dict
     from qr3d_slice.pipeline import slice_part
-    from support.parts import tag_doc
 
     seen = []
     real = slicing.slice_solid
@@ -72,7 +71,7 @@ def test_a_part_slices_with_one_blas_thread(monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(slicing, "slice_solid", spy)
-    part = part_from_dict(tag_doc(), file="tag.json", base_dir=None,
+    part = part_from_dict(small_doc(), file="small.json", base_dir=None,
                           sets=["process.layer_height_mm=0.29", "process.raft=false"])
     with threadpool_limits(limits=2, user_api="blas"):
         slice_part(part)

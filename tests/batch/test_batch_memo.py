@@ -9,6 +9,7 @@ from qr3d_slice.batch.work import part_with_payload
 from qr3d_slice.memo import MISSING, Memo, digest
 from qr3d_slice.partfile import part_from_dict
 from qr3d_slice.pipeline import slice_part
+from support.batch_parts import FAST
 from support.parts import tag_doc
 
 PAYLOADS = ["SN-0001", "SN-0002"]
@@ -20,7 +21,9 @@ def base():
     z = 2.5 mm of the 6 mm one, so it gets 6 mm more below them."""
     doc = tag_doc()
     doc["solid"]["base_z"] = -6.0
-    return part_from_dict(doc, file="tag.json", base_dir=None)
+    # the profile's layers (the counts below are of them), coarse roads
+    coarse = [s for s in FAST if not s.startswith("process.layer_height_mm=")]
+    return part_from_dict(doc, file="tag.json", base_dir=None, sets=coarse)
 
 
 @pytest.fixture(scope="module")

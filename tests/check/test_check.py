@@ -148,20 +148,12 @@ def test_cli_unreadable_exits_3(tmp_path, capsys, one_offset_wave):
     assert "readable: NO" in out and "FAILED" in out
 
 
-@pytest.fixture(scope="module")
-def sliced_puck():
-    pytest.importorskip("qr3d_slice.roads")
-    from qr3d_slice.pipeline import slice_part
-    res = slice_part(example("puck", sets=["process.layer_height_mm=0.19"]))
-    return res
-
-
-def test_gcode_rendering_agrees_with_the_surface(sliced_puck, tmp_path):
+def test_gcode_rendering_agrees_with_the_surface(checked, example_gcode, tmp_path):
     from qr3d_slice.roads import read_roads
 
-    res = sliced_puck
-    sc, _ = scene_for(res.part)
-    g = scene_from_gcode(sc, read_roads(res.gcode))
+    sc = checked["puck"][0]
+    gcode = example_gcode("puck")       # `qr3d slice examples/puck.json`'s
+    g = scene_from_gcode(sc, read_roads(gcode.read_text()))
     assert g.source == "gcode"
     a, b = check_scene(sc), check_scene(g)
     ca = classify_modules(a.rendering.module_mean)
@@ -171,8 +163,6 @@ def test_gcode_rendering_agrees_with_the_surface(sliced_puck, tmp_path):
     # and the command reads the G-code
     part_file = tmp_path / "puck.json"
     part_file.write_text(json.dumps(example_doc("puck")))
-    gcode = tmp_path / "puck.gcode"
-    gcode.write_text(res.gcode)
     assert main(["check", str(part_file), "--from-gcode", str(gcode)]) in (0, 3)
 
 

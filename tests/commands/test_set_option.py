@@ -10,6 +10,7 @@ import pytest
 
 from printer.protocol_sim import REGISTRY
 from qr3d_slice.cli import main
+from support.batch_parts import FAST, set_args, small_doc
 from support.gcode_parser import parse_gcode
 from support.parts import tag_doc, write_doc
 from support.sim import executed_texts, job_texts
@@ -95,11 +96,14 @@ def test_export(tag, tmp_path, capsys):
     assert vol[2] < vol[0] - 50.0
 
 
-def test_print(tag, tmp_path, capsys):
+def test_print(tmp_path, capsys):
+    # the batch tests' small part, coarse but for the layer height: a short print
+    small = write_doc(small_doc(), tmp_path / "small.json")
+    coarse = [s for s in FAST if not s.startswith("process.layer_height_mm=")]
     kept = tmp_path / "kept.gcode"
     name = "set-print"
-    assert main(["print", str(tag), "--port", f"sim://?boot=0.01&name={name}",
-                 "--gcode", str(kept), "--set", LAYER]) == 0
+    assert main(["print", str(small), "--port", f"sim://?boot=0.01&name={name}",
+                 "--gcode", str(kept), "--set", LAYER, *set_args(coarse)]) == 0
     capsys.readouterr()
     assert layer_steps(kept.read_text()) == {0.19}
     # what the printer ran is that G-code, line for line

@@ -5,9 +5,9 @@ headless browser.  One server for the module (conftest.py); the wave is
 sliced once.
 
 The wave's G-code (~357k lines) would take the virtual printer over three
-minutes to stream; the print to the end uses the small coded tag of
-support.parts, sliced with coarse overrides (which tests that they take
-effect)."""
+minutes to stream; the print to the end uses the small part of
+support.batch_parts, sliced with coarse overrides (which tests that they
+take effect)."""
 
 from __future__ import annotations
 
@@ -20,10 +20,11 @@ from pathlib import Path
 import pytest
 
 from support.gcode_parser import parse_gcode
+from support.batch_parts import small_doc
 from support.parts import EXAMPLES, tag_doc
 
 DONE = ("SlicingDone", "SlicingFailed", "SlicingCancelled")
-# coarse settings for the tag that is printed to the end, as `--set` would give them
+# coarse settings for the small part that is printed to the end, as `--set` would give them
 TAG_OVERRIDES = {"process.layer_height_mm": 0.29, "process.first_layer_height_mm": 0.29,
                  "process.infill_density": 0.1, "process.raft": False,
                  "process.top_layers": 2, "process.bottom_layers": 2, "process.perimeters": 1,
@@ -64,7 +65,10 @@ def wave(octoprint):
     upload(op, "wave.json", (EXAMPLES / "wave.json").read_text())
     since = op.mark()
     t = time.monotonic()
-    r = slice_request(op, "wave.json", "wave.gcode", profile="zortrax-m200-abs")
+    # 0.19 mm layers (a height the profile offers; the code still reads): the
+    # plugin's behaviour does not depend on the layer count, the suite's time does
+    r = slice_request(op, "wave.json", "wave.gcode", profile="zortrax-m200-abs",
+                      **{"profile.process.layer_height_mm": 0.19})
     assert r.status_code == 202, r.text
     event = op.wait_event(DONE, since=since, timeout=240, where=lambda p: p["stl"] == "wave.json")
     print(f"wave: sliced in {time.monotonic() - t:.0f} s")
@@ -133,11 +137,11 @@ def test_wave_slices_in_the_background_with_progress(octoprint, wave):
 
     prog = parse_gcode(wave["gcode"])
     layers = wave["gcode"].count(";LAYER:")
-    assert layers == len(prog.layers) > 100
+    assert layers == len(prog.layers) > 70          # 14.1 mm in 0.19 mm layers, and the raft
     assert len(prog.segments) > 10_000
 
     # the code as the G-code's own roads render it reads
-    part = embedded(read_part(EXAMPLES / "wave.json"))
+    part = embedded(read_part(EXAMPLES / "wave.json", sets=["process.layer_height_mm=0.19"]))
     check = check_gcode(part, wave["gcode"])
     assert check.readable, [d.line() for d in check.results]
 
@@ -163,27 +167,28 @@ def test_wave_slices_in_the_background_with_progress(octoprint, wave):
 
 def test_overrides_take_effect_and_the_part_prints_to_the_end(octoprint, wave):
     op = octoprint
-    upload(op, "tag.json", json.dumps(tag_doc()))
+    upload(op, "small.json", json.dumps(small_doc()))
     since = op.mark()
     t = time.monotonic()
     overrides = {f"profile.{k}": v for k, v in TAG_OVERRIDES.items()}
-    r = slice_request(op, "tag.json", "tag.gcode", profile="zortrax-m200-abs", **overrides)
+    r = slice_request(op, "small.json", "small.gcode", profile="zortrax-m200-abs", **overrides)
     assert r.status_code == 202, r.text
-    ev = op.wait_event(DONE, since=since, timeout=120, where=lambda p: p["stl"] == "tag.json")
+    ev = op.wait_event(DONE, since=since, timeout=120, where=lambda p: p["stl"] == "small.json")
     assert ev["type"] == "SlicingDone", ev
-    text = download(op, "tag.gcode")
+    text = download(op, "small.gcode")
     prog = parse_gcode(text)
     z = prog.layer_z()
     heights = [round(b - a, 3) for a, b in zip(list(z.values()), list(z.values())[1:])]
-    assert set(heights[:-1]) == {0.29} and heights[-1] <= 0.29     # layer_height_mm (the top
-    assert len(z) == 22                                             # layer fits the dome)
+    # layer_height_mm; the top's 0.43 mm remainder split over the last two (the dome at 4.78 mm)
+    assert set(heights[:-2]) == {0.29} and heights[-2] == heights[-1] < 0.29
+    assert len(z) == 17
     assert min(z.values()) == pytest.approx(0.29)                   # first_layer_height_mm, raft=false
     assert not prog.by_type("RAFT") and ";TYPE:RAFT" not in text
 
     from qr3d_slice.batch.work import check_gcode
     from qr3d_slice.partfile import part_from_dict
     from qr3d_slice.pipeline import embedded
-    part = embedded(part_from_dict(tag_doc(), file="tag.json",
+    part = embedded(part_from_dict(small_doc(), file="small.json",
                                    sets=[f"{k}={str(v).lower()}" for k, v in TAG_OVERRIDES.items()]))
     assert check_gcode(part, text).readable
 
@@ -194,14 +199,14 @@ def test_overrides_take_effect_and_the_part_prints_to_the_end(octoprint, wave):
     # (M220, the printer's own multiplier; the G-code is unchanged) the job
     # takes as long as OctoPrint needs to stream its lines
     op.post("/api/printer/command", json={"commands": ["M220 S1000"]})
-    r = op.post("/api/files/local/tag.gcode", json={"command": "select", "print": True})
+    r = op.post("/api/files/local/small.gcode", json={"command": "select", "print": True})
     assert r.status_code == 204, r.text
     done = op.wait_event(("PrintDone", "PrintFailed", "PrintCancelled"), since=since, timeout=150)
     assert done["type"] == "PrintDone", done
-    print(f"tag: sliced and printed in {time.monotonic() - t:.0f} s "
+    print(f"small part: sliced and printed in {time.monotonic() - t:.0f} s "
           f"({time.monotonic() - t_print:.0f} s printing, {len(text.splitlines())} lines)")
     job = op.get("/api/job").json()
-    assert job["job"]["file"]["path"] == "tag.gcode"
+    assert job["job"]["file"]["path"] == "small.gcode"
     assert job["progress"]["completion"] == 100.0
     assert job["progress"]["filepos"] == job["job"]["file"]["size"]
     deadline = time.monotonic() + 30                # "Finishing" until the last ok
@@ -222,7 +227,7 @@ def test_the_panel_shows_the_code_and_its_verdict(octoprint, wave):
     from selenium.webdriver.support import expected_conditions as EC
     from selenium.webdriver.support.ui import WebDriverWait
     op = octoprint
-    assert op.get("/api/plugin/qr3d").json()["last"]["gcode"] == "tag.gcode"   # the last slice
+    assert op.get("/api/plugin/qr3d").json()["last"]["gcode"] == "small.gcode"   # the last slice
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
@@ -243,7 +248,7 @@ def test_the_panel_shows_the_code_and_its_verdict(octoprint, wave):
         verdict = driver.find_element(By.CSS_SELECTOR, "#qr3d_panel .qr3d-verdict")
         assert "The code reads" in verdict.text
         assert "alert-success" in verdict.get_attribute("class")
-        assert "tag.json" in driver.find_element(By.ID, "qr3d_panel").text
+        assert "small.json" in driver.find_element(By.ID, "qr3d_panel").text
     finally:
         driver.quit()
 
