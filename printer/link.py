@@ -149,10 +149,12 @@ class Listener:
 
 @dataclass
 class _Window:
-    """Responses collected during a sync, until the fence echo."""
+    """Responses collected during a sync, until the fence echo (or the Resend
+    that settled it: ``settled``)."""
     resend: int | None = None
     first_error: LineError | None = None
     oks: list = field(default_factory=list)   # ("n", v) | ("bare",) | ("unnumbered",) | ("temps",) | ("unknown", text)
+    settled: bool = False
 
 
 class Link:
@@ -191,6 +193,8 @@ class Link:
         self._alive = clock()          # last line from a running firmware (not its boot)
         self._waiting: tuple | None = None  # (line, its sending, last life, longest silence)
         self._prev = None              # what the next "ok" belongs to (see _on_ok)
+        self._maybe_late: set[int] = set()   # settled without a fence, ok not seen (_recover)
+        self._maybe_late_counted = False     # ... and counted as a lost ok, so far
         self._last_error: LineError | None = None
         self._token = 0
         self._stale_fences: set[int] = set()
@@ -424,7 +428,8 @@ class Link:
     # ============================================================== syncing
     def _sync(self, pre: list[str], expect: int | None, timeout: float,
               first_error: LineError | None = None, give_up: float | None = None,
-              probe_n: int | None = None, backoff: float | None = None) -> _Window:
+              probe_n: int | None = None, backoff: float | None = None,
+              settled_by_resend: bool = False) -> _Window:
         """Learn the firmware's position and collect every pending answer.
 
         ``expect``: the number a Resend already asked for, or None when the
@@ -439,6 +444,15 @@ class Link:
         (default 3 x ``timeout``) without a single meaningful line.  ``probe_n``:
         the probe's number (default: above anything sent); ``backoff``: the first
         wait before sending a probe or fence again (default 0.25 s).
+
+        ``settled_by_resend`` (a recovery, with ADVANCED_OK): a probe's Resend for
+        the line after the last one sent ends the sync without a fence.  The
+        firmware took every line, so nothing is re-sent or filled, and no answer
+        still on its way can mislead: the oks of numbered lines carry their N,
+        and the plain ok behind the Resend is the one ``_prev`` expects.  (When
+        a line was refused the fence stays: a refused line whose N noise erased
+        may be running unnumbered behind a full planner, and only the fence
+        waits for its ok.)  It saves a round trip on every lost ok.
         """
         give_up = 3 * timeout if give_up is None else give_up
         for text in pre:
@@ -492,6 +506,10 @@ class Link:
                     self.log.event(f"Resend {r.n} after Resend {w.resend}")
                 w.resend = r.n
                 self._prev = "resend"
+                if settled_by_resend and expect is None and r.n == self.max_sent + 1:
+                    self._stale_fences |= mine
+                    w.settled = True
+                    return w
                 if not mine:
                     send_fence()
                     next_try = self.clock() + backoff
@@ -536,7 +554,7 @@ class Link:
             # a 2 s floor: a loaded host machine must not end a job for a hiccup
             w = self._sync([], expect, timeout=self.timeout, give_up=max(3 * self.timeout, 2.0),
                            first_error=self._last_error if expect is not None else None,
-                           backoff=backoff)
+                           backoff=backoff, settled_by_resend=self.advanced)
         except NotResponding:
             raise NotResponding(f"the printer stopped responding ({reason})") from None
         fw_last = w.resend - 1
@@ -569,9 +587,13 @@ class Link:
                     owed.popleft()
                 else:
                     surplus += 1
+        self._maybe_late = set()
         if early:
             if owed or fw_last < self.max_sent:
                 self.stats.recoveries += 1          # an ok was lost, or a line was
+                if w.settled:                       # (no fence waited for a late one)
+                    self._maybe_late = {l.n for l in owed}
+                    self._maybe_late_counted = True
             else:
                 self.stats.late += 1                # the ok was only late (a busy host)
         for l in accepted:
@@ -753,6 +775,14 @@ class Link:
         if (head.sends == 1 and expected is not None and expected <= t0
                 and (r.n is None or r.n == head.n)):
             self._sample(now - t0)
+        if r.n is not None and r.n in self._maybe_late:
+            # a line the last recovery settled without a fence: its ok was only late
+            if self._maybe_late_counted:
+                self._maybe_late_counted = False
+                self.stats.recoveries -= 1
+                self.stats.late += 1
+            self._maybe_late.discard(r.n)
+            return
         if r.n is not None:
             for l in list(self.inflight):
                 if l.n <= r.n:

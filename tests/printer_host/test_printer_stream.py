@@ -316,17 +316,30 @@ def test_a_lost_ok_in_the_resume_preamble_costs_milliseconds(job1500):
     assert executed_texts(fw) == preamble + job_texts(lines)[150:]
 
 
-def test_advanced_ok_names_its_line_when_the_fence_ok_is_lost(job1500):
-    """ADVANCED_OK: after a lost ok the recovery ends at its fence's echo; the fence's own
-    ok (a plain one) is lost too.  The next "ok N.." names its line: it must not be taken
-    for the fence's (the host then missed that line's ok and probed once more)."""
+def test_advanced_ok_a_lost_ok_needs_no_fence(job1500):
+    """ADVANCED_OK: a lost ok's probe answers "Resend: <the line after the last sent>":
+    the firmware took every line, nothing is re-sent, and any late ok names its line,
+    so the recovery ends there, without a fence's round trip."""
+    def fences(fw):
+        return [e.text for e in fw.executed if e.text.startswith("M8888")]
+
     lines = job1500[:120]
-    adv = {"advanced_ok": 1}
-    lost = {"after_sent": b"N60 ", "ok_sent": b"ok N60 ", "delay": None}
-    fw, stats = _stream_late(lines, sim=adv, **lost)                           # a lost ok
-    assert stats.recoveries == 1
-    fw, stats = _stream_late(lines, sim=adv, **lost, count=2, armed_by=b"N60 ",
-                             after=b'echo:Unknown command: "M8888')            # ... and the fence's
+    clean, _ = _stream_late(lines, sim={"advanced_ok": 1}, count=0)
+    fw, stats = _stream_late(lines, sim={"advanced_ok": 1}, after_sent=b"N60 ",
+                             ok_sent=b"ok N60 ", delay=None)
+    assert executed_texts(fw) == job_texts(lines)
+    assert stats.recoveries == 1 and stats.fills == 0
+    assert len(fences(fw)) == len(fences(clean)) > 0      # the handshake's and the job end's
+
+
+def test_advanced_ok_names_its_line_when_the_resends_ok_is_lost(job1500):
+    """ADVANCED_OK: the recovery of a lost ok ends at the probe's Resend; the plain ok
+    behind that Resend is lost too.  The next "ok N.." names its line: it must not be
+    taken for the Resend's (the host would then miss that line's ok and probe again)."""
+    lines = job1500[:120]
+    fw, stats = _stream_late(lines, sim={"advanced_ok": 1}, after_sent=b"N60 ",
+                             ok_sent=b"ok N60 ", count=2, armed_by=b"N60 ",
+                             after=b"Resend: ", delay=None)
     assert executed_texts(fw) == job_texts(lines)
     assert stats.recoveries == 1, stats
 
