@@ -38,6 +38,41 @@ def footprint(plan: PrintPlan) -> tuple[float, float, float, float]:
     return float(x0), float(y0), float(x1), float(y1)
 
 
+def least_extent(part) -> tuple[float, float]:
+    """A lower bound of the width and depth of any plan of ``part``, from its
+    shape alone: its outline's extent (surfaces sampled on a grid, or the
+    B-rep's tight box) less one road width (the outer wall's centre lies
+    half a road inside the outline on each side).  A code's grooves cut in,
+    never out, so every code's footprint is at least this wide: a batch can
+    refuse a part too big for the bed before it embeds a single code."""
+    if part.is_step:
+        from ..brep import bounds
+        lo, hi = bounds(part.solid.brep)
+        x0, y0, x1, y1 = lo[0], lo[1], hi[0], hi[1]
+    else:
+        pts = []
+        for patches in part.solid_spec().surfaces:
+            for surf in patches:
+                (u0, u1), (v0, v1) = surf.domain
+                pts.append(surf.grid(np.linspace(u0, u1, 33), np.linspace(v0, v1, 33))
+                           .reshape(-1, 3)[:, :2])
+        pts = np.concatenate(pts)
+        (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
+    w = part.profile.process.road_width_mm
+    return float(max(0.0, x1 - x0 - w)), float(max(0.0, y1 - y0 - w))
+
+
+def check_room(part) -> None:
+    """Refuse, before any work, a part that cannot fit the bed even alone
+    (slots() says so exactly once the first code's plan exists)."""
+    pr = part.profile.printer
+    w, h = least_extent(part)
+    for size, bed, key in ((w, pr.bed_x_mm, "printer.bed_x_mm"), (h, pr.bed_y_mm, "printer.bed_y_mm")):
+        if size > bed:
+            raise QR3DError(None, key, f"the part is at least {w:.1f} x {h:.1f} mm: no room for "
+                            f"it on the {pr.bed_x_mm:g} x {pr.bed_y_mm:g} mm bed")
+
+
 def slots(foot, bed_x: float, bed_y: float, spacing: float) -> list[Slot]:
     """The places of a plate, front row first, each row left to right."""
     x0, y0, x1, y1 = foot

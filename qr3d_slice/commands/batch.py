@@ -141,9 +141,10 @@ def run(args: argparse.Namespace) -> int:
                         "on a plate)")
     plate = None
     if args.plate:
-        from ..batch.plate import PlateOptions
+        from ..batch.plate import PlateOptions, check_room
         plate = PlateOptions(part.profile, 5.0 if args.spacing is None else args.spacing,
                              part.name)
+        check_room(part)
     src = source_of(doc, file=args.part, base_dir=base, sets=args.sets, version=args.qr_version)
     opts = Options(until_readable=args.until_readable, require=args.require, png=args.png,
                    plate=plate)

@@ -28,6 +28,9 @@ LONG = "https://acme.example/p/" + "x" * 40       # > 14 bytes: not in a version
     ("col.txt", "SN-1\n", ["--column", "url"], "--column picks a column of a CSV"),
     ("nul.txt", "SN-1\nSN\x002\n", [], "line 2: holds a NUL"),
     ("spacing.txt", "SN-1\n", ["--spacing", "4"], "--spacing applies to --plate"),
+    # the 30 mm part on a 25 mm bed: refused before the first code is embedded
+    ("bed.txt", "SN-1\n", ["--plate", "--set", "printer.bed_x_mm=25"],
+     "printer.bed_x_mm: the part is at least 29.6 x 29.6 mm: no room for it on the 25 x 200 mm bed"),
 ])
 def test_bad_lists_fail_before_any_work(name, text, extra, phrase, part, tmp_path, capsys):
     data = tmp_path / name
