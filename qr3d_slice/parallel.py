@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor
-from typing import Callable, Sequence, TypeVar
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Callable, Iterator, Sequence, TypeVar
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -68,26 +68,51 @@ def map_in_order(fn: Callable[..., R], items: Sequence[T], *, shared=None,
     ``cost``: an estimate per item; the items then go out one by one,
     costliest first (uneven items: a layer of QR grooves costs ten plain
     ones), else in a few even chunks per worker."""
+    items = list(items)
+    order = None if cost is None else costliest_first(list(cost))
+    out: list = [None] * len(items)
+    for i, r in as_done(fn, items, shared=shared, jobs=jobs, min_items=min_items, order=order,
+                        chunked=cost is None):
+        out[i] = r
+    return out
+
+
+def as_done(fn: Callable[..., R], items: Sequence[T], *, shared=None, jobs: int | None = None,
+            min_items: int = MIN_ITEMS, order: Sequence[int] | None = None,
+            chunked: bool = False) -> Iterator[tuple[int, R]]:
+    """(i, fn(items[i])) -- or fn(shared, ...) -- as the workers finish them
+    (``map_in_order``'s pool), so the caller can use each result while the
+    pool works on (serial: in ``order``).  ``order``: the indices in the
+    order they are handed out (default: as given), one at a time, or in a
+    few even chunks per worker with ``chunked``."""
     global _TASK
     jobs = workers() if jobs is None else int(jobs)
     items = list(items)
+    order = list(range(len(items))) if order is None else list(order)
     if jobs <= 1 or len(items) < min_items or "fork" not in multiprocessing.get_all_start_methods():
-        return [fn(x) if shared is None else fn(shared, x) for x in items]
+        for i in order:
+            yield i, (fn(items[i]) if shared is None else fn(shared, items[i]))
+        return
     jobs = min(jobs, len(items))
-    if cost is None:
-        order, chunk = list(range(len(items))), max(1, len(items) // (4 * jobs))
-    else:
-        order, chunk = costliest_first(list(cost)), 1
     _TASK = (fn, shared)
-    try:   # the workers fork at the first submit, after _TASK is set
+    try:   # the workers fork at the first submit, all of them (fork), after _TASK is set
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as ex:
-            done = list(ex.map(_run, [items[i] for i in order], chunksize=chunk))
+            if chunked:   # in order: a chunk's results come back together
+                chunk = max(1, len(items) // (4 * jobs))
+                done = ex.map(_run, [items[i] for i in order], chunksize=chunk)
+                _TASK = ()
+                yield from zip(order, done)
+                return
+            futures = {ex.submit(_run, items[i]): i for i in order}
+            _TASK = ()
+            try:
+                for f in as_completed(futures):
+                    yield futures[f], f.result()
+            finally:   # the caller stopped (or failed): drop what has not started
+                for f in futures:
+                    f.cancel()
     finally:
         _TASK = ()
-    out: list = [None] * len(items)
-    for i, r in zip(order, done):
-        out[i] = r
-    return out
 
 
 def one_blas_thread(fn: Callable[..., R]) -> Callable[..., R]:

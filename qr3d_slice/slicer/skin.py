@@ -27,30 +27,10 @@ MIN_SPARSE = 2.0    # x road width
 EXPAND = 1.0        # x road width the solid area grows into the infill area
 
 
-def _windows_of(i: int, top_layers: int, bottom_layers: int) -> list[tuple[int, int]]:
-    """The windows of layers (lo, hi) whose cover decides layer i's skin:
-    the ``top_layers`` above it, the ``bottom_layers`` below it."""
-    return ([(i + 1, i + 1 + top_layers)] if top_layers > 0 else []) + \
-           ([(i - bottom_layers, i)] if bottom_layers > 0 else [])
-
-
 def _needs_cover(wkb: Sequence[bytes], i: int, lo: int, hi: int) -> bool:
     """Whether layer i needs the intersection of regions[lo:hi]: not when the
     window leaves the part (nothing covers), nor when it is all layer i."""
     return 0 <= lo and hi <= len(wkb) and any(wkb[j] != wkb[i] for j in range(lo, hi))
-
-
-def cover_windows(wkb: Sequence[bytes], layers: Sequence[int], *, top_layers: int,
-                  bottom_layers: int) -> list[tuple[int, int]]:
-    """The windows whose ``window_cover`` the splits of ``layers`` need,
-    each once: with as many top as bottom layers, the window above layer i
-    is the window below layer i + top_layers + 1 (half the intersections)."""
-    out: dict[tuple[int, int], None] = {}
-    for i in layers:
-        for lo, hi in _windows_of(i, top_layers, bottom_layers):
-            if _needs_cover(wkb, i, lo, hi):
-                out[(lo, hi)] = None
-    return list(out)
 
 
 def window_cover(regions: Sequence[MultiPolygon], window: tuple[int, int]) -> MultiPolygon:
@@ -63,14 +43,17 @@ def _covered(regions: Sequence[MultiPolygon], wkb: Sequence[bytes], i: int,
              lo: int, hi: int, covers=None) -> MultiPolygon | None:
     """The intersection of regions[lo:hi] (None = all identical to layer i,
     so it covers layer i exactly); an empty MultiPolygon when the window
-    leaves the part.  ``covers``: known ``window_cover``s by window."""
+    leaves the part.  ``covers``: a cache of ``window_cover`` by window
+    (filled here; with as many top as bottom layers, each is used twice)."""
     if lo < 0 or hi > len(regions):
         return MultiPolygon()
     if not _needs_cover(wkb, i, lo, hi):
         return None
-    if covers is not None and (lo, hi) in covers:
-        return covers[(lo, hi)]
-    return window_cover(regions, (lo, hi))
+    if covers is None:
+        return window_cover(regions, (lo, hi))
+    if (lo, hi) not in covers:      # the window above layer i is below layer i + top + 1
+        covers[(lo, hi)] = window_cover(regions, (lo, hi))
+    return covers[(lo, hi)]
 
 
 def solid_areas(regions: Sequence[MultiPolygon], infill_areas: Sequence[MultiPolygon | None], *,
@@ -82,8 +65,7 @@ def solid_areas(regions: Sequence[MultiPolygon], infill_areas: Sequence[MultiPol
     regions = [as_multipolygon(r) for r in regions]
     wkb = [shapely.to_wkb(r) for r in regions]
     want = range(len(infill_areas)) if only is None else only
-    covers = {w: window_cover(regions, w) for w in cover_windows(
-        wkb, want, top_layers=top_layers, bottom_layers=bottom_layers)}
+    covers: dict = {}
     out: list[tuple[MultiPolygon, MultiPolygon] | None] = [None] * len(infill_areas)
     for i in want:
         out[i] = split_layer(regions, wkb, i, infill_areas[i], top_layers=top_layers,
@@ -97,7 +79,7 @@ def split_layer(regions: Sequence[MultiPolygon], wkb: Sequence[bytes], i: int, a
     """Layer i's (solid, sparse): ``solid_areas`` for one layer, which needs
     only its own infill area (so each layer's can be found with its walls,
     in a worker).  ``regions``: MultiPolygons; ``wkb``: theirs; ``covers``:
-    the ``window_cover``s already known (the rest are computed here)."""
+    a cache of window covers (see ``_covered``)."""
     area = as_multipolygon(area)
     if area.is_empty:
         return (MultiPolygon(), MultiPolygon())

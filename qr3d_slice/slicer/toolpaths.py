@@ -27,6 +27,7 @@ the outer walls' centrelines, else along the region's edge
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -37,14 +38,14 @@ from shapely.geometry import MultiPolygon
 
 from ..errors import QR3DError
 from ..memo import MISSING, digest
-from ..parallel import map_in_order
+from ..parallel import as_done
 from . import paths
 from .infill import skin_lines, sparse_lines
 from .layer import (Feature, Layer, LayerToolpaths, PrintPlan, Road, as_multipolygon,
                     polygons)
 from .perimeters import MITRE, Perimeters, disjoint_union, generate_perimeters
 from .raft import build_raft, build_skirt, raft_height
-from .skin import cover_windows, split_layer, window_cover
+from .skin import split_layer
 
 REGION_TOLERANCE = 0.005  # mm the slicer's regions are simplified by (1/80 road)
 INFILL_OVERLAP = 0.15   # x road width: sparse infill reaches this far into the wall around it
@@ -249,21 +250,24 @@ class _Plans:
     """What every layer's ``plan_layer`` needs (reaches the workers by the fork)."""
     regions: list
     wkb: list
-    covers: dict            # the skin's window covers (skin.window_cover)
+    covers: dict            # the skin's window covers, as found (each process its own)
     perims: list            # known walls (a memo's), else None
     profile: object
+    keep_walls: bool = False    # hand the walls back (for a memo): else they stay in the worker
 
 
 def _plan_one(job: _Plans, i: int) -> LayerWork:
     p = job.profile.process
     split = partial(split_layer, job.regions, job.wkb, i, top_layers=p.top_layers,
                     bottom_layers=p.bottom_layers, width=p.road_width_mm, covers=job.covers)
-    return plan_layer(job.regions[i], job.perims[i], split, profile=job.profile, number=i)
+    work = plan_layer(job.regions[i], job.perims[i], split, profile=job.profile, number=i)
+    # the groups hold all a run needs: the walls would only be pickled back
+    return work if job.keep_walls else dataclasses.replace(work, perims=[])
 
 
 @dataclass(frozen=True)
 class _Runs:
-    """What every run of layers needs (reaches the workers by the fork)."""
+    """What every run of layers needs."""
     layers: Sequence[Layer]
     work: list
     regions: list
@@ -354,33 +358,36 @@ def build_toolpaths(layers: Sequence[Layer], profile, *, avoid=None, memo=None) 
     need = sorted({i for t in todo for i in range(runs[t][0], runs[t][1])})
 
     # Each layer's walls, skin split and road groups over the pool, the
-    # layers of QR grooves (many vertices) first; then the runs, the
-    # costliest first.  Both are pure: the order of the work changes nothing.
+    # layers of the costliest runs first (QR grooves: many vertices), each
+    # run built here, in order, as soon as its layers are in, while the pool
+    # plans the rest.  The work is pure: its order changes nothing.
     known: list = [None] * len(layers)
     if keys is not None:
         for i in need:
             hit = memo.get("walls", keys.prep[i])
             known[i] = None if hit is MISSING else hit
-    want = list(range(len(layers))) if keys is None else need
-    wkb = [shapely.to_wkb(r) for r in regions]
-    windows = cover_windows(wkb, want, top_layers=p.top_layers, bottom_layers=p.bottom_layers)
+    want = need       # every layer of the runs to build
     size = [shapely.get_num_coordinates(r) for r in regions]
-    covers = dict(zip(windows, map_in_order(window_cover, windows, shared=regions,
-                                            cost=[sum(size[lo:hi]) for lo, hi in windows])))
-    plans = _Plans(regions, wkb, covers, known, profile)
+    run_of = {i: t for t in todo for i in range(*runs[t][:2])}
+    run_size = {t: sum(size[runs[t][0]:runs[t][1]]) for t in todo}
+    order = sorted(range(len(want)), key=lambda k: (-run_size[run_of[want[k]]], -size[want[k]]))
+    plans = _Plans(regions, [shapely.to_wkb(r) for r in regions], {}, known, profile,
+                   keep_walls=keys is not None)
     work: list = [None] * len(layers)
-    for i, wk in zip(want, map_in_order(_plan_one, want, shared=plans,
-                                        cost=[size[i] for i in want])):
+    left = {t: runs[t][1] - runs[t][0] for t in todo}
+    job = _Runs(layers, work, regions, profile, skirt, seam_at, avoid)
+    for k, wk in as_done(_plan_one, want, shared=plans, order=order):
+        i = want[k]
         work[i] = wk
         if keys is not None and known[i] is None:
             memo.put("walls", keys.prep[i], wk.perims)
-
-    job = _Runs(layers, work, regions, profile, skirt, seam_at, avoid)
-    for t, run in zip(todo, map_in_order(_build_run, [runs[t] for t in todo], shared=job,
-                                         min_items=2,
-                                         cost=[sum(work[i].cost() for i in range(*runs[t][:2]))
-                                               for t in todo])):
-        built[t] = run if keys is None else memo.put("run", run_keys[t], run)
+        t = run_of[i]
+        left[t] -= 1
+        if left[t] == 0:
+            run = _build_run(job, runs[t])
+            built[t] = run if keys is None else memo.put("run", run_keys[t], run)
+            for j in range(*runs[t][:2]):
+                work[j] = None            # built: its points are in the run now
     for run in built:
         out.extend(run)
     zmax = max(layer.z for layer in layers)

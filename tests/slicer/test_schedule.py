@@ -49,3 +49,17 @@ def test_a_layers_plan_is_the_same_with_its_walls_given(profile):
     assert a.comb.equals_exact(b.comb, 0.0)
     assert a.cost() == sum(len(xy) for isl in a.groups for g in isl for xy in g[1]) > 0
     assert shapely.equals_exact(a.perims[0].infill_area, per[0].infill_area, 0.0)
+
+
+def test_as_done_yields_every_result_once():
+    """as_done: each (index, result) once, in any order over the pool, in
+    the given order where serial; a consumer can stop early."""
+    items = list(range(20))
+    order = parallel.costliest_first([(5 * x) % 7 for x in items])
+    for jobs in (1, 2):
+        got = list(parallel.as_done(_cube, items, jobs=jobs, order=order))
+        assert sorted(got) == [(x, x ** 3) for x in items]
+        if jobs == 1:
+            assert [i for i, _ in got] == order
+    first = next(parallel.as_done(_cube, items, jobs=2))
+    assert first[1] == first[0] ** 3

@@ -69,21 +69,34 @@ def test_one_layers_split_is_solid_areas_entry():
         assert one[0].equals_exact(whole[i][0], 0.0) and one[1].equals_exact(whole[i][1], 0.0), i
 
 
-def test_cover_windows_are_each_needed_window_once():
+def test_each_window_cover_is_computed_once():
     """With as many top as bottom layers, the window above layer i is the one
-    below layer i + top + 1: computed once; windows all of layer i's own
-    region, or beyond the part, are not computed at all."""
-    from qr3d_slice.slicer.skin import _needs_cover, cover_windows, window_cover
+    below layer i + top + 1: the cache computes it once; a window all of
+    layer i's own region, or beyond the part, is not computed at all."""
+    from qr3d_slice.slicer import skin
     regions = [as_multipolygon(box(0, 0, 10 - 0.5 * (k % 3), 10)) for k in range(12)]
+    infill = [as_multipolygon(r.buffer(-0.8, join_style="mitre")) for r in regions]
     wkb = [shapely.to_wkb(r) for r in regions]
-    wins = cover_windows(wkb, range(12), top_layers=3, bottom_layers=3)
-    assert len(wins) == len(set(wins))
-    wanted = {(lo, hi) for i in range(12) for lo, hi in ((i + 1, i + 4), (i - 3, i))
-              if _needs_cover(wkb, i, lo, hi)}
-    assert set(wins) == wanted and len(wins) < 2 * 12
-    assert all(0 <= lo and hi <= 12 for lo, hi in wins)
-    cover = window_cover(regions, (2, 5))
-    assert cover.equals_exact(as_multipolygon(shapely.intersection_all(regions[2:5])), 0.0)
-    same = [as_multipolygon(box(0, 0, 5, 5))] * 6
-    assert cover_windows([shapely.to_wkb(r) for r in same], range(6), top_layers=2,
-                         bottom_layers=2) == []
+    seen = []
+    real = skin.window_cover
+
+    def spy(regs, window):
+        seen.append(window)
+        return real(regs, window)
+
+    skin.window_cover = spy
+    try:
+        covers: dict = {}
+        got = [skin.split_layer(regions, wkb, i, infill[i], top_layers=3, bottom_layers=3,
+                                width=W, covers=covers) for i in range(12)]
+    finally:
+        skin.window_cover = real
+    assert len(seen) == len(set(seen)) == len(covers)
+    assert all(0 <= lo and hi <= 12 for lo, hi in seen)
+    assert len(seen) < 2 * 12 - 6
+    for (lo, hi), cover in covers.items():
+        assert cover.equals_exact(as_multipolygon(shapely.intersection_all(regions[lo:hi])), 0.0)
+    fresh = [skin.split_layer(regions, wkb, i, infill[i], top_layers=3, bottom_layers=3, width=W)
+             for i in range(12)]
+    for (s1, f1), (s2, f2) in zip(got, fresh):
+        assert s1.equals_exact(s2, 0.0) and f1.equals_exact(f2, 0.0)
