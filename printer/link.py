@@ -48,7 +48,7 @@ DRAIN_AFTER = 38         # bytes of Marlin's shortest refusal ("Error:checksum m
 POLL_FILL = "M105"       # harmless filler / temperature poll
 POLL_EVERY = 300         # a numbered M105 before command lines 1, 301, 601, ...
 COUNTER_PROBE = 99_999_999   # probe number above any line counter: asks a board where it is
-RTO_MIN = 0.004          # floor of the ok allowance beyond the printer's own time (s)
+RTO_MIN = 0.002          # floor of the ok allowance beyond the printer's own time (s)
 HEAT_WAITS = ("M109", "M190")
 
 
