@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from .protocol import MAX_LINE
 
@@ -35,8 +36,9 @@ MAX_COMMAND = MAX_LINE - FRAMING
 _BOM = "\ufeff"
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(NamedTuple):
+    """One command line (immutable; a tuple because a job holds hundreds of
+    thousands and a frozen dataclass costs four times as much to build)."""
     index: int        # 1-based command line number (see module doc)
     text: str         # as sent, without line number or checksum
     source_line: int  # 1-based line in the original file
@@ -83,11 +85,14 @@ def parse_job(lines: list[str]) -> Job:
             if bad:
                 raise GcodeError(f"line {len(commands) + 1} (file line {src_no}): {bad}")
         # Accept files that already carry numbers/checksums: we renumber.
-        text = _OWN_NUMBER.sub("", text)
+        # (Each rule first asks the cheap question that rules it out.)
+        if text[0] == "N":
+            text = _OWN_NUMBER.sub("", text)
         if "*" in text:
             text = _OWN_CHECKSUM.sub("", text).rstrip()
-        text = " ".join(text.split())
-        if _M110.match(text):
+        if "  " in text or "\t" in text:      # printable ASCII: its only spaces
+            text = " ".join(text.split())
+        if text[:1] in "Mm" and _M110.match(text):
             dropped += 1
             continue
         if "*" in text:

@@ -242,12 +242,14 @@ class _Emitter:
             speed = min(road.speed, max(speed, self.p.material.min_print_speed_mm_s))
         f = self._f(speed)
         z = self.pos[2]
-        lines = [f"G1 X{x:.3f} Y{y:.3f} E{ei:.5f}" for (x, y), ei in zip(pts, e)]
+        # Python floats: formatting numpy scalars one by one costs twice as much
+        xs, ys, es = pts[:, 0].tolist(), pts[:, 1].tolist(), e.tolist()
+        lines = [f"G1 X{x:.3f} Y{y:.3f} E{ei:.5f}" for x, y, ei in zip(xs, ys, es)]
         if f and lines:
             lines[0] = "G1" + f + lines[0][2:]
         self.lines.extend(lines)
         base = self.e_base
-        self.rows.extend((x, y, z, base + ei, speed) for (x, y), ei in zip(pts, e))
+        self.rows.extend((x, y, z, base + ei, speed) for x, y, ei in zip(xs, ys, es))
         self.printing.extend([True] * len(e))
         if len(e):
             self.filament += e[-1] - self.e

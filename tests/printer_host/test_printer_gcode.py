@@ -15,6 +15,22 @@ def refused(lines) -> str:
     return str(ei.value)
 
 
+# ---------------------------------------------------------------- what a command becomes
+
+def test_numbers_checksums_spaces_and_m110_are_normalised():
+    """A file's own N and checksum go (the host renumbers), runs of spaces and tabs
+    become one space, M110 lines are dropped (they would renumber the firmware):
+    each rule also where its cheap pre-test must not skip it."""
+    job = parse_job(["N5  G1\tX1   Y2*77", "N7 G28*12 ; home", "n8 G1 X1", "G1  X1 ;LAYER:3",
+                     "m110 N0", "M110", "M1100 S1", "N9 M110 N0*4", "N10 *34", "NX1"])
+    assert [c.text for c in job.commands] == ["G1 X1 Y2", "G28", "n8 G1 X1", "G1 X1", "M1100 S1",
+                                              "", "NX1"]
+    assert job.dropped == 3
+    assert [c.index for c in job.commands] == list(range(1, 8))
+    assert [c.source_line for c in job.commands] == [1, 2, 3, 4, 7, 9, 10]
+    assert [c.layer for c in job.commands] == [None, None, None, 3, 3, 3, 3]   # from its comment on
+
+
 # ---------------------------------------------------------------- text that is not ASCII
 
 def test_a_byte_order_mark_on_the_first_line_is_dropped():
