@@ -193,8 +193,7 @@ class Link:
         self._alive = clock()          # last line from a running firmware (not its boot)
         self._waiting: tuple | None = None  # (line, its sending, last life, longest silence)
         self._prev = None              # what the next "ok" belongs to (see _on_ok)
-        self._maybe_late: set[int] = set()   # settled without a fence, ok not seen (_recover)
-        self._maybe_late_counted = False     # ... and counted as a lost ok, so far
+        self._maybe_late: set[int] = set()   # settled without a fence, counted lost (_recover)
         self._last_error: LineError | None = None
         self._token = 0
         self._stale_fences: set[int] = set()
@@ -593,7 +592,6 @@ class Link:
                 self.stats.recoveries += 1          # an ok was lost, or a line was
                 if w.settled:                       # (no fence waited for a late one)
                     self._maybe_late = {l.n for l in owed}
-                    self._maybe_late_counted = True
             else:
                 self.stats.late += 1                # the ok was only late (a busy host)
         for l in accepted:
@@ -752,6 +750,14 @@ class Link:
             return
         if prev == "fence":
             return
+        if r.n is not None and (done := self.history.get(r.n)) is not None and done.acked:
+            # the late ok of a line a recovery settled without a fence: stale (its
+            # planner count too); it was counted as lost, so count it as late
+            if r.n in self._maybe_late:
+                self._maybe_late = set()
+                self.stats.recoveries -= 1
+                self.stats.late += 1
+            return
         head = self.inflight[0] if self.inflight else None
         if isinstance(prev, tuple):    # after 'echo:Unknown command: "<text>"'
             if head is not None and head.text == prev[1]:
@@ -775,14 +781,6 @@ class Link:
         if (head.sends == 1 and expected is not None and expected <= t0
                 and (r.n is None or r.n == head.n)):
             self._sample(now - t0)
-        if r.n is not None and r.n in self._maybe_late:
-            # a line the last recovery settled without a fence: its ok was only late
-            if self._maybe_late_counted:
-                self._maybe_late_counted = False
-                self.stats.recoveries -= 1
-                self.stats.late += 1
-            self._maybe_late.discard(r.n)
-            return
         if r.n is not None:
             for l in list(self.inflight):
                 if l.n <= r.n:
