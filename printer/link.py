@@ -193,7 +193,10 @@ class Link:
         self._alive = clock()          # last line from a running firmware (not its boot)
         self._waiting: tuple | None = None  # (line, its sending, last life, longest silence)
         self._prev = None              # what the next "ok" belongs to (see _on_ok)
-        self._maybe_late: set[int] = set()   # settled without a fence, counted lost (_recover)
+        # lines a recovery settled without a fence and counted lost -> that recovery's
+        # number (_recover); a late ok of one of them moves its count to late
+        self._maybe_late: dict[int, int] = {}
+        self._settled = 0
         self._last_error: LineError | None = None
         self._token = 0
         self._stale_fences: set[int] = set()
@@ -586,12 +589,14 @@ class Link:
                     owed.popleft()
                 else:
                     surplus += 1
-        self._maybe_late = set()
         if early:
             if owed or fw_last < self.max_sent:
                 self.stats.recoveries += 1          # an ok was lost, or a line was
                 if w.settled:                       # (no fence waited for a late one)
-                    self._maybe_late = {l.n for l in owed}
+                    self._settled += 1
+                    self._maybe_late = {n: k for n, k in self._maybe_late.items()
+                                        if k > self._settled - 64}     # late oks come soon
+                    self._maybe_late.update((l.n, self._settled) for l in owed)
             else:
                 self.stats.late += 1                # the ok was only late (a busy host)
         for l in accepted:
@@ -753,8 +758,9 @@ class Link:
         if r.n is not None and (done := self.history.get(r.n)) is not None and done.acked:
             # the late ok of a line a recovery settled without a fence: stale (its
             # planner count too); it was counted as lost, so count it as late
-            if r.n in self._maybe_late:
-                self._maybe_late = set()
+            k = self._maybe_late.pop(r.n, None)
+            if k is not None:                # once per recovery, whichever of its lines
+                self._maybe_late = {n: j for n, j in self._maybe_late.items() if j != k}
                 self.stats.recoveries -= 1
                 self.stats.late += 1
             return

@@ -262,11 +262,38 @@ class _LateOk:
         return getattr(self.port, name)
 
 
-def _stream_late(lines, *, start=0, preamble=(), timeout=2.0, sim=None, **late):
+class _OkBehindResend(_LateOk):
+    """The ok of the line the host wrote with ``after_sent`` comes after the probe's
+    Resend and the ok behind it: Marlin refuses a probe as it reads it, while the
+    line before it may still wait in its command ring for room in the planner (its
+    ok comes once it runs)."""
+
+    def __init__(self, port, **kw):
+        super().__init__(port, delay=None, **kw)
+        self.held, self.resent = None, False
+
+    def _pull(self):
+        if self.port.in_waiting:
+            self.raw += self.port.read(self.port.in_waiting)
+        while b"\n" in self.raw:
+            line, self.raw = self.raw.split(b"\n", 1)
+            if self.hold and line.startswith(self.hold):
+                self.hold, self.count, self.held = None, self.count - 1, line + b"\n"
+                continue
+            self.queue.append((line + b"\n", 0.0))
+            if self.held is not None:
+                if line.startswith(b"Resend:"):
+                    self.resent = True
+                elif self.resent and line.strip() == b"ok":
+                    self.queue.append((self.held, 0.0))
+                    self.held = None
+
+
+def _stream_late(lines, *, start=0, preamble=(), timeout=2.0, sim=None, proxy=None, **late):
     import serial
     from printer.gcode import parse_job
     name = fresh_name()
-    port = _LateOk(serial.serial_for_url(sim_url(name, **(sim or {}))), **late)
+    port = (proxy or _LateOk)(serial.serial_for_url(sim_url(name, **(sim or {}))), **late)
     try:
         link = Link(port, timeout=timeout)
         link.connect(boot_wait=0.3, quiet=0.05)
@@ -330,6 +357,19 @@ def test_advanced_ok_a_lost_ok_needs_no_fence(job1500):
     assert executed_texts(fw) == job_texts(lines)
     assert stats.recoveries == 1 and stats.fills == 0
     assert len(fences(fw)) == len(fences(clean)) > 0      # the handshake's and the job end's
+
+
+def test_advanced_ok_a_late_ok_behind_the_probes_resend_counts_late(job1500, monkeypatch):
+    """ADVANCED_OK: the probe's Resend settles the recovery, and the line's own ok
+    comes after it: stale (the line is done), and it was only late, not lost.  (A
+    50 ms allowance floor keeps this host's own hiccups from adding early probes.)"""
+    import printer.link
+    monkeypatch.setattr(printer.link, "RTO_MIN", 0.05)
+    lines = job1500[:120]
+    fw, stats = _stream_late(lines, sim={"advanced_ok": 1}, proxy=_OkBehindResend,
+                             after_sent=b"N60 ", ok_sent=b"ok N60 ")
+    assert executed_texts(fw) == job_texts(lines)
+    assert (stats.early, stats.late, stats.recoveries, stats.fills) == (1, 1, 0, 0), stats
 
 
 def test_advanced_ok_names_its_line_when_the_resends_ok_is_lost(job1500):
