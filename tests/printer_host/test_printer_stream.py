@@ -223,16 +223,19 @@ class _LateOk:
             self.raw += self.port.read(self.port.in_waiting)
         while b"\n" in self.raw:
             line, self.raw = self.raw.split(b"\n", 1)
-            if self.hold and line.startswith(self.hold):
-                self.hold, self.count = None, self.count - 1
-                if self.delay is None:
-                    continue                         # lost
+            self._take(line)
+
+    def _take(self, line: bytes) -> None:
+        """Queue one of the printer's lines (newline stripped), or hold it."""
+        if self.hold and line.startswith(self.hold):
+            self.hold, self.count = None, self.count - 1
+            if self.delay is not None:               # (else lost)
                 self.queue.append((line + b"\n", time.monotonic() + self.delay))
-                continue
-            if self.armed and self.count and self.hold is None and self.after is not None \
-                    and line.startswith(self.after):
-                self.hold = b"ok"
-            self.queue.append((line + b"\n", 0.0))
+            return
+        if self.armed and self.count and self.hold is None and self.after is not None \
+                and line.startswith(self.after):
+            self.hold = b"ok"
+        self.queue.append((line + b"\n", 0.0))
 
     def _ready(self) -> int:
         """How many queued lines may be read now (in order: a late line holds back the rest)."""
@@ -272,21 +275,17 @@ class _OkBehindResend(_LateOk):
         super().__init__(port, delay=None, **kw)
         self.held, self.resent = None, False
 
-    def _pull(self):
-        if self.port.in_waiting:
-            self.raw += self.port.read(self.port.in_waiting)
-        while b"\n" in self.raw:
-            line, self.raw = self.raw.split(b"\n", 1)
-            if self.hold and line.startswith(self.hold):
-                self.hold, self.count, self.held = None, self.count - 1, line + b"\n"
-                continue
-            self.queue.append((line + b"\n", 0.0))
-            if self.held is not None:
-                if line.startswith(b"Resend:"):
-                    self.resent = True
-                elif self.resent and line.strip() == b"ok":
-                    self.queue.append((self.held, 0.0))
-                    self.held = None
+    def _take(self, line: bytes) -> None:
+        if self.hold and line.startswith(self.hold):
+            self.hold, self.count, self.held = None, self.count - 1, line + b"\n"
+            return
+        self.queue.append((line + b"\n", 0.0))
+        if self.held is not None:
+            if line.startswith(b"Resend:"):
+                self.resent = True
+            elif self.resent and line.strip() == b"ok":
+                self.queue.append((self.held, 0.0))
+                self.held = None
 
 
 def _stream_late(lines, *, start=0, preamble=(), timeout=2.0, sim=None, proxy=None, **late):
