@@ -193,10 +193,9 @@ class Link:
         self._alive = clock()          # last line from a running firmware (not its boot)
         self._waiting: tuple | None = None  # (line, its sending, last life, longest silence)
         self._prev = None              # what the next "ok" belongs to (see _on_ok)
-        # lines a recovery settled without a fence and counted lost -> that recovery's
-        # number (_recover); a late ok of one of them moves its count to late
-        self._maybe_late: dict[int, int] = {}
-        self._settled = 0
+        # per recovery settled without a fence and counted lost, its unanswered lines
+        # (the last 64: late oks come soon); a late ok of one moves its count to late
+        self._maybe_late: deque[frozenset[int]] = deque(maxlen=64)
         self._last_error: LineError | None = None
         self._token = 0
         self._stale_fences: set[int] = set()
@@ -593,10 +592,7 @@ class Link:
             if owed or fw_last < self.max_sent:
                 self.stats.recoveries += 1          # an ok was lost, or a line was
                 if w.settled:                       # (no fence waited for a late one)
-                    self._settled += 1
-                    self._maybe_late = {n: k for n, k in self._maybe_late.items()
-                                        if k > self._settled - 64}     # late oks come soon
-                    self._maybe_late.update((l.n, self._settled) for l in owed)
+                    self._maybe_late.append(frozenset(l.n for l in owed))
             else:
                 self.stats.late += 1                # the ok was only late (a busy host)
         for l in accepted:
@@ -758,9 +754,9 @@ class Link:
         if r.n is not None and (done := self.history.get(r.n)) is not None and done.acked:
             # the late ok of a line a recovery settled without a fence: stale (its
             # planner count too); it was counted as lost, so count it as late
-            k = self._maybe_late.pop(r.n, None)
-            if k is not None:                # once per recovery, whichever of its lines
-                self._maybe_late = {n: j for n, j in self._maybe_late.items() if j != k}
+            lines = next((s for s in self._maybe_late if r.n in s), None)
+            if lines is not None:            # once per recovery, whichever of its lines
+                self._maybe_late.remove(lines)
                 self.stats.recoveries -= 1
                 self.stats.late += 1
             return

@@ -56,21 +56,17 @@ def _covered(regions: Sequence[MultiPolygon], wkb: Sequence[bytes], i: int,
     return covers[(lo, hi)]
 
 
-def solid_areas(regions: Sequence[MultiPolygon], infill_areas: Sequence[MultiPolygon | None], *,
-                top_layers: int, bottom_layers: int, width: float,
-                only: Sequence[int] | None = None) -> list[tuple[MultiPolygon, MultiPolygon] | None]:
-    """(solid, sparse) areas of each layer: a partition of its infill area.
-    ``only``: the layers wanted (the others' infill areas may be None, and
-    their entries are None)."""
+def solid_areas(regions: Sequence[MultiPolygon], infill_areas: Sequence[MultiPolygon], *,
+                top_layers: int, bottom_layers: int, width: float
+                ) -> list[tuple[MultiPolygon, MultiPolygon]]:
+    """(solid, sparse) areas of each layer: a partition of its infill area
+    (the whole part at once; the toolpaths split each layer in its own task,
+    ``split_layer``)."""
     regions = [as_multipolygon(r) for r in regions]
     wkb = [shapely.to_wkb(r) for r in regions]
-    want = range(len(infill_areas)) if only is None else only
     covers: dict = {}
-    out: list[tuple[MultiPolygon, MultiPolygon] | None] = [None] * len(infill_areas)
-    for i in want:
-        out[i] = split_layer(regions, wkb, i, infill_areas[i], top_layers=top_layers,
-                             bottom_layers=bottom_layers, width=width, covers=covers)
-    return out
+    return [split_layer(regions, wkb, i, area, top_layers=top_layers, bottom_layers=bottom_layers,
+                        width=width, covers=covers) for i, area in enumerate(infill_areas)]
 
 
 def split_layer(regions: Sequence[MultiPolygon], wkb: Sequence[bytes], i: int, area, *,
