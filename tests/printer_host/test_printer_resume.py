@@ -93,9 +93,10 @@ def test_resumed_run_says_the_board_did_not_reset(job, capsys):
 
 @pytest.mark.parametrize("fault,lines", [
     (dict(drop_after=150, drop_reset=1, advanced_ok=1), "job"),     # ADVANCED_OK: P says what it holds
-    (dict(drop_after=80, drop_reset=1), "slow"),                    # a full planner: 15 moves
+    # a full planner: 15 moves (20 ms each, so a busy test machine's host keeps it full)
+    (dict(drop_after=80, drop_reset=1, speed=100), "slow"),
     (dict(reset_after=150, advanced_ok=1), "job"),                  # the port stays: "start" mid-job
-    (dict(reset_after=80), "slow"),
+    (dict(reset_after=80, speed=100), "slow"),
 ], ids=["drop-reset-adv", "drop-reset-full", "reset-adv", "reset-full"])
 def test_reset_loses_the_planner_and_the_resume_replays_exactly_that(job, fault, lines):
     """Marlin acknowledges a move when it is planned; a reset loses the planner.  The
