@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from .errors import QR3DError
 from .model import Part
 from .parallel import one_blas_thread
 
@@ -78,6 +79,26 @@ def check_printable(gcode: str, profile, *, source: str) -> None:
     check_job(parse_job(gcode.splitlines()), limits_of(profile.printer), source=source)
 
 
+def check_start_gcode(profile) -> None:
+    """The profile's start G-code against the printer's limits, before any work.
+
+    It is the written file's first motion block (only heater targets and M107
+    come before it), so this reads it exactly as check_printable will read the
+    finished file.  The end G-code runs from wherever the last layer ends:
+    only the finished file can be checked there.  QR3DError names where the
+    start G-code was set (the profile file, a part's overrides, --set)."""
+    from printer.gcode import GcodeError, parse_job
+    from printer.safety import JobError, check_job, limits_of
+    file, path = profile.origins.get("printer.start_gcode", (profile.origin or None, "printer.start_gcode"))
+    try:
+        check_job(parse_job(profile.printer.start_gcode.splitlines()), limits_of(profile.printer),
+                  source="start G-code")
+    except JobError as e:
+        raise QR3DError(file, path, str(e)) from None
+    except GcodeError as e:
+        raise QR3DError(file, path, f"start G-code: {e}") from None
+
+
 @one_blas_thread
 def slice_part(part: Part, progress: Progress = _quiet, *,
                until_readable: bool = False, memo=None) -> SliceResult:
@@ -98,6 +119,7 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
         seconds[stage] = now - t
         t = now
 
+    check_start_gcode(part.profile)
     part = embedded(part, progress, until_readable=until_readable, memo=memo)
     lap("embed")
     profile = part.profile

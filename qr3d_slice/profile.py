@@ -33,9 +33,9 @@ import importlib.resources
 import math
 import re
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 from .errors import QR3DError
 
@@ -116,6 +116,9 @@ class Profile:
     material: MaterialSettings
     process: ProcessSettings
     origin: str = ""   # where it was read from, for messages and `profiles show`
+    # "section.key" -> (file, JSON path or --set) where each setting's value came from,
+    # for checks after loading that must name it (not part of what a profile is)
+    origins: Mapping[str, tuple[str, str]] = field(default_factory=dict, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
         """Nested plain dict in the TOML layout (lists for tuples)."""
@@ -499,7 +502,7 @@ def load_profile(name_or_path: str, *, base_dir: Path | None = None,
     sections = {sec: cls(**{f.name: settings[f"{sec}.{f.name}"] for f in fields(cls)})
                 for sec, cls in SECTIONS.items()}
     return Profile(name=settings["name"], description=settings["description"],
-                   origin=origin, **sections)
+                   origin=origin, origins=origins, **sections)
 
 
 def overrides_with_sets(overrides: dict, sets) -> dict:

@@ -116,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
     from ..batch.work import part_with_payload, source_of
     from ..check.decode import detectors
     from ..partfile import part_from_dict
+    from ..pipeline import check_start_gcode
 
     # ---- everything is checked before any work and before anything is written
     why = folder_is_usable(args.output)
@@ -127,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
                           path=None if args.part == "-" else Path(args.part))
     for w in part.warnings:
         warn(w)
+    check_start_gcode(part.profile)
     if part.qr is None:
         raise QR3DError(args.part, "qr", "the part has no QR code: a batch needs one (its "
                         "surface, place and size; each row gives the data)")

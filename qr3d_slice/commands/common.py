@@ -98,6 +98,7 @@ def load_part(args: argparse.Namespace, *, geometry: bool = True):
     from pathlib import Path
 
     from ..partfile import part_from_dict, read_part, step_document
+    from ..pipeline import check_start_gcode
     if is_step(args.part):
         qr = _options_qr(args)
         doc = step_document(args.part, qr=qr, profile=args.profile or DEFAULT_PROFILE)
@@ -113,6 +114,7 @@ def load_part(args: argparse.Namespace, *, geometry: bool = True):
         part = read_part(args.part, sets=args.sets, geometry=geometry)
     for w in part.warnings:
         warn(w)
+    check_start_gcode(part.profile)     # before any work, and `validate` says it too
     return part
 
 

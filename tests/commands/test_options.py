@@ -58,7 +58,8 @@ def test_bad_outputs_fail_before_any_work(argv, phrase, capsys, tmp_path, monkey
 
 def test_slice_refuses_start_gcode_beyond_the_printer(capsys, tmp_path):
     """A part's overrides may change the start G-code, not the printer's limits:
-    the written G-code is checked as the host will check it, and nothing is written."""
+    it is checked as the host will check it, where the part is read (before any
+    work, so `validate` says it too), and nothing is written."""
     import json
     from support.parts import tag_doc
     doc = tag_doc()
@@ -69,4 +70,13 @@ def test_slice_refuses_start_gcode_beyond_the_printer(capsys, tmp_path):
     assert main(["slice", str(part), "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert "M104 S400: nozzle target 400" in err and "printer.max_nozzle_c" in err
+    assert f"{part}: overrides.printer.start_gcode: start G-code: line 2 (file line 2)" in err
     assert not out.exists()
+    assert main(["validate", str(part)]) == 2
+    assert "overrides.printer.start_gcode: start G-code: line 2" in capsys.readouterr().err
+    del doc["overrides"]
+    part.write_text(json.dumps(doc))
+    assert main(["validate", str(part), "--set", r'printer.start_gcode="G28\nG1 X500"']) == 2
+    assert ("--set: printer.start_gcode: start G-code: line 2 (file line 2): G1 X500: the move "
+            "ends at X 500 mm") in capsys.readouterr().err
+    assert main(["validate", str(part)]) == 0

@@ -1,11 +1,11 @@
 """qr3d inside a real OctoPrint: profiles, slicing through the REST API with
 OctoPrint's progress reporting, the G-code read back, a print on the
 virtual printer to the end, cancellation, clear errors, and the panel in a
-headless browser.  One server for the module (conftest.py); the wave is
-sliced once.
+headless browser.  One server for the module (conftest.py); the puck is
+sliced to the end once, the wave is cancelled midway.
 
-The wave's G-code (~357k lines) would take the virtual printer over three
-minutes to stream; the print to the end uses the small part of
+The puck's G-code (~167k lines) would take the virtual printer minutes to
+stream; the print to the end uses the small part of
 support.batch_parts, sliced with coarse overrides (which tests that they
 take effect)."""
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -57,23 +58,23 @@ def progress_of(op, since: int, model: str) -> list[int]:
 
 
 @pytest.fixture(scope="module")
-def wave(octoprint):
-    """The wave, uploaded and sliced with qr3d once through the REST API."""
+def puck(octoprint):
+    """The puck, uploaded and sliced with qr3d once through the REST API."""
     op = octoprint
     # preheat as a user would: the print test's M190/M109 then find the heaters hot
     op.post("/api/printer/command", json={"commands": ["M140 S80", "M104 S275"]})
-    upload(op, "wave.json", (EXAMPLES / "wave.json").read_text())
+    upload(op, "puck.json", (EXAMPLES / "puck.json").read_text())
     since = op.mark()
     t = time.monotonic()
     # 0.19 mm layers (a height the profile offers; the code still reads): the
     # plugin's behaviour does not depend on the layer count, the suite's time does
-    r = slice_request(op, "wave.json", "wave.gcode", profile="zortrax-m200-abs",
+    r = slice_request(op, "puck.json", "puck.gcode", profile="zortrax-m200-abs",
                       **{"profile.process.layer_height_mm": 0.19})
     assert r.status_code == 202, r.text
-    event = op.wait_event(DONE, since=since, timeout=240, where=lambda p: p["stl"] == "wave.json")
-    print(f"wave: sliced in {time.monotonic() - t:.0f} s")
+    event = op.wait_event(DONE, since=since, timeout=240, where=lambda p: p["stl"] == "puck.json")
+    print(f"puck: sliced in {time.monotonic() - t:.0f} s")
     return {"event": event, "seconds": time.monotonic() - t, "since": since,
-            "gcode": download(op, "wave.gcode") if event["type"] == "SlicingDone" else ""}
+            "gcode": download(op, "puck.gcode") if event["type"] == "SlicingDone" else ""}
 
 
 def test_slicer_and_bundled_profiles_are_registered(octoprint):
@@ -127,45 +128,46 @@ def test_profile_import_edit_and_clear_errors(octoprint):
     assert "broken" not in op.get("/api/slicing/qr3d/profiles").json()
 
 
-def test_wave_slices_in_the_background_with_progress(octoprint, wave):
+def test_puck_slices_in_the_background_with_progress(octoprint, puck):
     from qr3d_slice.batch.work import check_gcode
     from qr3d_slice.partfile import read_part
     from qr3d_slice.pipeline import embedded
-    assert wave["event"]["type"] == "SlicingDone", wave["event"]
-    progress = progress_of(octoprint, wave["since"], "wave.json")
+    assert puck["event"]["type"] == "SlicingDone", puck["event"]
+    progress = progress_of(octoprint, puck["since"], "puck.json")
     assert len(set(progress)) >= 6 and progress == sorted(progress) and progress[-1] == 100
 
-    prog = parse_gcode(wave["gcode"])
-    layers = wave["gcode"].count(";LAYER:")
-    assert layers == len(prog.layers) > 70          # 14.1 mm in 0.19 mm layers, and the raft
+    prog = parse_gcode(puck["gcode"])
+    layers = puck["gcode"].count(";LAYER:")
+    assert layers == len(prog.layers) > 70          # 15 mm in 0.19 mm layers, and the raft
     assert len(prog.segments) > 10_000
 
     # the code as the G-code's own roads render it reads
-    part = embedded(read_part(EXAMPLES / "wave.json", sets=["process.layer_height_mm=0.19"]))
-    check = check_gcode(part, wave["gcode"])
+    part = embedded(read_part(EXAMPLES / "puck.json", sets=["process.layer_height_mm=0.19"]))
+    check = check_gcode(part, puck["gcode"])
     assert check.readable, [d.line() for d in check.results]
 
     # OctoPrint stored qr3d's analysis with the file
-    meta = octoprint.get("/api/files/local/wave.gcode").json()
+    meta = octoprint.get("/api/files/local/puck.gcode").json()
     a = meta["gcodeAnalysis"]
-    assert a["estimatedPrintTime"] > 60 * 60
+    header_s = float(re.search(r"^;TIME:(\d+)$", puck["gcode"], re.M).group(1))   # the writer's estimate
+    assert a["estimatedPrintTime"] == pytest.approx(header_s, abs=1) and header_s > 30 * 60
     assert a["filament"]["tool0"]["length"] == pytest.approx(prog.filament_mm, rel=0.02)
     assert a["filament"]["tool0"]["volume"] == pytest.approx(
         3.14159265 * 0.875 ** 2 * prog.filament_mm / 1000, rel=0.02)
-    assert [ln["name"] for ln in meta["links"] if ln["rel"] == "model"] == ["wave.json"]
+    assert [ln["name"] for ln in meta["links"] if ln["rel"] == "model"] == ["puck.json"]
 
     # the panel's record and picture
     state = octoprint.get("/api/plugin/qr3d").json()
     last = state["last"]
-    assert last["state"] == "done" and last["gcode"] == "wave.gcode"
+    assert last["state"] == "done" and last["gcode"] == "puck.gcode"
     assert last["result"]["check"]["readable"] is True
     assert last["result"]["stats"]["layer_count"] == layers
-    assert state["verdicts"]["wave.gcode"]["readable"] is True
+    assert state["verdicts"]["puck.gcode"]["readable"] is True
     png = octoprint.get("/plugin/qr3d/picture.png")
     assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_overrides_take_effect_and_the_part_prints_to_the_end(octoprint, wave):
+def test_overrides_take_effect_and_the_part_prints_to_the_end(octoprint, puck):
     op = octoprint
     upload(op, "small.json", json.dumps(small_doc()))
     since = op.mark()
@@ -221,7 +223,7 @@ CHROMEDRIVER = shutil.which("chromedriver")
 
 @pytest.mark.skipif(not (CHROMIUM and CHROMEDRIVER),
                     reason="needs chromium and chromedriver (apt-get install chromium chromium-driver)")
-def test_the_panel_shows_the_code_and_its_verdict(octoprint, wave):
+def test_the_panel_shows_the_code_and_its_verdict(octoprint, puck):
     webdriver = pytest.importorskip("selenium.webdriver")
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as EC
@@ -272,8 +274,9 @@ def _midway(op, since: int, model: str) -> None:
                 and m["slicingProgress"]["progress"] >= 10, since=since, timeout=120)
 
 
-def test_cancel_midway_leaves_no_gcode(octoprint, wave):
+def test_cancel_midway_leaves_no_gcode(octoprint, puck):
     op = octoprint
+    upload(op, "wave.json", (EXAMPLES / "wave.json").read_text())    # the longest slice
     since = op.mark()
     r = slice_request(op, "wave.json", "wave-cancel.gcode")
     assert r.status_code == 202
