@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import numpy as np
@@ -27,6 +28,9 @@ from shapely.geometry import MultiPolygon, Polygon
 
 from ..errors import QR3DError
 
+# mm^2: a loop enclosing less (a square of 0.01 mm) holds nothing a road could
+# print, and its orientation is noise (rings_to_polygons)
+DEGENERATE_AREA = 1e-4
 LINK = 2        # chord kind: a zero-length join of two pieces (its start is dropped)
 
 
@@ -149,12 +153,18 @@ def clean_ring(xy: np.ndarray, eps: float = 1e-9) -> np.ndarray:
 
 
 def rings_to_polygons(rings: list[np.ndarray], where: str = "") -> MultiPolygon:
-    """Counter-clockwise rings bound material, clockwise rings holes."""
+    """Counter-clockwise rings bound material, clockwise rings holes.
+
+    A ring enclosing less than DEGENERATE_AREA is dropped first: where a plane
+    grazes the surface (a groove's rim at its height) the contour can close
+    on itself in a fold of no width, whose orientation means nothing."""
     rings = [clean_ring(r) for r in rings]
     rings = [r for r in rings if len(r) >= 3]
+    areas = np.array([signed_area(r) for r in rings])
+    keep = np.abs(areas) >= DEGENERATE_AREA
+    rings, areas = [r for r, k in zip(rings, keep) if k], areas[keep]
     if not rings:
         return MultiPolygon()
-    areas = np.array([signed_area(r) for r in rings])
     outer = [r for r, a in zip(rings, areas) if a > 0]
     holes = [r for r, a in zip(rings, areas) if a < 0]
     shells = [Polygon(r) for r in outer]
@@ -184,15 +194,24 @@ def rings_to_polygons(rings: list[np.ndarray], where: str = "") -> MultiPolygon:
                else shapely.is_valid_reason(mp))
         warnings.warn(f"section{(' ' + where) if where else ''}: the loops do not form valid"
                       f" polygons ({why}); repaired with make_valid", SectionWarning, stacklevel=3)
-        if orphans:
-            mp = shapely.symmetric_difference_all([Polygon(r) for r in rings])
-        fixed = shapely.make_valid(mp)
-        parts = [g for g in getattr(fixed, "geoms", [fixed]) if isinstance(g, Polygon) and not g.is_empty]
-        for g in getattr(fixed, "geoms", []):
-            if isinstance(g, MultiPolygon):
-                parts.extend(g.geoms)
-        mp = MultiPolygon(parts)
+        if orphans:        # even-odd: material where an odd number of rings enclose
+            # (pairwise: shapely's symmetric_difference_all is deprecated as wrong, #2027)
+            mp = functools.reduce(shapely.symmetric_difference,
+                                  [_polygonal(shapely.make_valid(Polygon(r))) for r in rings])
+        mp = _polygonal(shapely.make_valid(mp))
     return mp
+
+
+def _polygonal(g) -> MultiPolygon:
+    """The polygons of a geometry (make_valid may add lines and points)."""
+    parts = shapely.get_parts(g)
+    polys = [p for p in parts if isinstance(p, Polygon) and not p.is_empty]
+    for p in parts:
+        if isinstance(p, MultiPolygon):
+            polys.extend(p.geoms)
+        elif p.geom_type == "GeometryCollection":
+            polys.extend(_polygonal(p).geoms)
+    return MultiPolygon(polys)
 
 
 def located_error(file, label: str, msg: str) -> QR3DError:

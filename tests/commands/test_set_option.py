@@ -64,9 +64,18 @@ def test_check(tag, capsys):
 
 
 @pytest.fixture(scope="module")
-def sliced(tag, tmp_path_factory):
-    out = tmp_path_factory.mktemp("slice") / "tag.gcode"
-    assert main(["slice", str(tag), "-o", str(out), "--set", LAYER]) == 0
+def small(tmp_path_factory):
+    """The batch tests' small part: the slices below look only at layer heights."""
+    return write_doc(small_doc(), tmp_path_factory.mktemp("small") / "small.json")
+
+
+COARSE = [s for s in FAST if not s.startswith("process.layer_height_mm=")]
+
+
+@pytest.fixture(scope="module")
+def sliced(small, tmp_path_factory):
+    out = tmp_path_factory.mktemp("slice") / "small.gcode"
+    assert main(["slice", str(small), "-o", str(out), "--set", LAYER, *set_args(COARSE)]) == 0
     return out.read_text()
 
 
@@ -75,9 +84,9 @@ def test_slice(sliced):
     assert layer_steps(sliced) == {0.19}
 
 
-def test_slice_without_set_keeps_the_profile(tag, tmp_path, capsys):
+def test_slice_without_set_keeps_the_profile(small, tmp_path, capsys):
     out = tmp_path / "plain.gcode"
-    assert main(["slice", str(tag), "-o", str(out)]) == 0
+    assert main(["slice", str(small), "-o", str(out)]) == 0
     capsys.readouterr()
     assert layer_steps(out.read_text()) == {0.14}
 
@@ -96,15 +105,14 @@ def test_export(tag, tmp_path, capsys):
     assert vol[2] < vol[0] - 50.0
 
 
-def test_print(tmp_path, capsys):
-    # the batch tests' small part, coarse but for the layer height: a short print
-    small = write_doc(small_doc(), tmp_path / "small.json")
-    coarse = [s for s in FAST if not s.startswith("process.layer_height_mm=")]
+def test_print(small, tmp_path, capsys):
+    # coarse, 0.29 mm layers: a short print
     kept = tmp_path / "kept.gcode"
     name = "set-print"
+    assert "process.layer_height_mm=0.29" in FAST
     assert main(["print", str(small), "--port", f"sim://?boot=0.01&name={name}",
-                 "--gcode", str(kept), "--set", LAYER, *set_args(coarse)]) == 0
+                 "--gcode", str(kept), *set_args(FAST)]) == 0
     capsys.readouterr()
-    assert layer_steps(kept.read_text()) == {0.19}
+    assert layer_steps(kept.read_text()) == {0.29}
     # what the printer ran is that G-code, line for line
     assert executed_texts(REGISTRY[name]) == job_texts(kept.read_text().splitlines())

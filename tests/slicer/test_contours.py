@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
+from shapely.geometry import Polygon
 
 from qr3d_slice.slicer.chords import chord_ok
 from qr3d_slice.slicer.loops import order_loops, rings_to_polygons, signed_area
@@ -113,3 +115,33 @@ def test_rings_to_polygons_nests_holes_in_the_smallest_outer_loop():
     assert mp.is_valid and len(mp.geoms) == 3
     assert mp.area == pytest.approx(400 - 144 + 36 - 4 + 16)
     assert sorted(len(g.interiors) for g in mp.geoms) == [0, 1, 1]
+
+
+def test_a_fold_of_no_width_is_no_hole():
+    """Where a plane grazes a groove's rim the contour can close on itself in a
+    fold: thousands of points, no area, no meaningful orientation.  It used to
+    count as a hole outside every outer loop, and its self-intersection made the
+    repair raise a GEOS TopologyException (the small batch part at 0.14 mm)."""
+    import warnings
+    t = np.linspace(0.0, 1.0, 2000)
+    out_and_back = np.column_stack([5.0 + 0.02 * np.concatenate([t, t[::-1]]),
+                                    0.3 + 1e-7 * np.sin(np.linspace(0, 40 * np.pi, 4000))])
+    square = np.array([[-10, -10], [10, -10], [10, 10], [-10, 10]], float)
+    hole = np.array([[-2, -2], [-2, 2], [2, 2], [2, -2]], float)       # clockwise
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        mp = rings_to_polygons([square, hole, out_and_back, out_and_back[::-1] + [-10.0, 0.0]])
+    assert mp.is_valid and mp.area == pytest.approx(400 - 16)
+
+
+def test_a_self_intersecting_orphan_is_repaired_not_raised():
+    """An invalid ring among orphan holes: the even-odd repair takes each ring's
+    valid polygons (here a bow tie)."""
+    from qr3d_slice.slicer.section import SectionWarning
+    square = np.array([[-10, -10], [10, -10], [10, 10], [-10, 10]], float)
+    orphan = np.array([[20, 20], [20, 22], [22, 22], [22, 20]], float)   # clockwise, outside
+    eight = np.array([[3, 3], [5, 5], [5, 3], [3, 4]], float)          # its edges cross
+    with pytest.warns(SectionWarning, match="outside every outer loop"):
+        mp = rings_to_polygons([square, orphan, eight])
+    assert mp.is_valid
+    assert mp.area == pytest.approx(400 + 4 - shapely.make_valid(Polygon(eight)).area)
