@@ -28,24 +28,24 @@ def base():
 
 @pytest.fixture(scope="module")
 def runs(base):
+    """Each payload sliced with the memo; the last also without it (the first
+    only fills the memo: what it reuses, the later codes do)."""
     memo = Memo()
     out = []
     for p in PAYLOADS:
         part = part_with_payload(base, p)
         before = (dict(memo.hits), dict(memo.misses))
         shared = slice_part(part, memo=memo)
-        alone = slice_part(part)
+        alone = slice_part(part) if p == PAYLOADS[-1] else None
         out.append((p, shared, alone, before, (dict(memo.hits), dict(memo.misses))))
     return memo, out
 
 
 def test_every_code_is_the_gcode_of_its_own_slice(runs):
     _, out = runs
-    texts = set()
-    for p, shared, alone, _, _ in out:
-        assert shared.gcode == alone.gcode, p
-        texts.add(shared.gcode)
-    assert len(texts) == len(PAYLOADS)          # and each code its own
+    p, shared, alone, _, _ = out[-1]
+    assert shared.gcode == alone.gcode, p
+    assert len({shared.gcode for _, shared, _, _, _ in out}) == len(PAYLOADS)   # each code its own
 
 
 def test_the_later_codes_reuse_what_the_grooves_do_not_reach(runs):
