@@ -47,6 +47,7 @@ DRAIN_AFTER = 38         # bytes of Marlin's shortest refusal ("Error:checksum m
                          # Line: 0"): an AVR board drains its RX buffer only once it is out
 POLL_FILL = "M105"       # harmless filler / temperature poll
 POLL_EVERY = 300         # a numbered M105 before command lines 1, 301, 601, ...
+ANSWER_BYTES = 96        # bytes of the longest answer to a line (a refusal and its Resend)
 COUNTER_PROBE = 99_999_999   # probe number above any line counter: asks a board where it is
 RTO_MIN = 0.002          # floor of the ok allowance beyond the printer's own time (s)
 HEAT_WAITS = ("M109", "M190")
@@ -197,6 +198,8 @@ class Link:
         # (the last 64: late oks come soon); a late ok of one moves its count to late
         self._maybe_late: deque[frozenset[int]] = deque(maxlen=64)
         self._last_error: LineError | None = None
+        self._error_heard = False      # the last line heard was an error (see _answering)
+        self._error_t = 0.0            # when the last error line came
         self._token = 0
         self._stale_fences: set[int] = set()
         # streaming state
@@ -293,6 +296,9 @@ class Link:
         """Handling every response gets, whatever the state."""
         if isinstance(r, Noise):
             return                      # garbage neither proves life nor changes state
+        self._error_heard = isinstance(r, LineError)     # its Resend is on the way
+        if self._error_heard:
+            self._error_t = self.clock()
         self._quiet_since = self._heard = self.clock()
         if not isinstance(r, Start):
             self._alive = self._heard
@@ -460,9 +466,12 @@ class Link:
             self._write(text)
         w = _Window(resend=expect, first_error=first_error)
         mine: set[int] = set()
+        probe_in = -1.0                # when the last probe's last byte reaches the firmware
 
         def send_probe():
+            nonlocal probe_in
             self._write(probe_line(self.max_sent + 2 if probe_n is None else probe_n))
+            probe_in = self._tx_free
 
         def send_fence():
             self._token += 1
@@ -512,8 +521,16 @@ class Link:
                     w.settled = True
                     return w
                 if not mine:
-                    send_fence()
-                    next_try = self.clock() + backoff
+                    if probe_in > self._error_t and self._byte_time:
+                        # this Resend answers a refusal from before the probe, which
+                        # reached the firmware after that drain: it will be refused in
+                        # turn, and its drain would take a fence sent now with it (a
+                        # back-off); the fence goes behind its Resend, or in a moment
+                        next_try = min(next_try, self.clock() + self._answer_time())
+                        probe_in = -1.0
+                    else:
+                        send_fence()
+                        next_try = self.clock() + backoff
             elif isinstance(r, Unknown):
                 tok = fence_token(r.command)
                 if tok is not None:
@@ -831,6 +848,16 @@ class Link:
         elif not isinstance(r, Noise):
             self._prev = None
 
+    def _answering(self) -> bool:
+        """Whether the printer is in the middle of an answer: part of a line has come,
+        or an error line whose Resend has not."""
+        return bool(self._rx) or self._error_heard
+
+    def _answer_time(self) -> float:
+        """Long enough for the rest of the longest answer (a refusal: ~60 bytes of
+        error, then Resend and ok) to arrive."""
+        return ANSWER_BYTES * self._byte_time + self._rto()
+
     def stream(self, job: Job, start: int = 0, preamble=(), state: State | None = None) -> Stats:
         """Send job.commands[start:]; returns when the firmware took all of them.
 
@@ -870,6 +897,11 @@ class Link:
             ceiling = self._quiet_since + self.timeout
             early = self._ok_deadline()
             r = self._next(deadline=ceiling if early is None else min(ceiling, early))
+            if r is None and early is not None and self._answering():
+                # not silence: a refusal (its error line, then Resend and ok) is longer
+                # than an ok, and a probe sent into it would be drained with the fence
+                # behind it (a 20 ms back-off); let the answer finish first
+                r = self._next(deadline=min(ceiling, self.clock() + self._answer_time()))
             if r is None:
                 overdue = early is not None and self.clock() < ceiling
                 if overdue:

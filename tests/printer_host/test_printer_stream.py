@@ -288,6 +288,18 @@ class _OkBehindResend(_LateOk):
                 self.held = None
 
 
+class _SlowResend(_LateOk):
+    """The first ``count`` Resends come ``delay`` s after the error line before them
+    (and every line behind them waits): a refusal's answer is longer than an ok."""
+
+    def _take(self, line: bytes) -> None:
+        if self.armed and self.count and line.startswith(b"Resend:"):
+            self.count -= 1
+            self.queue.append((line + b"\n", time.monotonic() + self.delay))
+            return
+        self.queue.append((line + b"\n", 0.0))
+
+
 def _stream_late(lines, *, start=0, preamble=(), timeout=2.0, sim=None, proxy=None, **late):
     import serial
     from printer.gcode import parse_job
@@ -340,6 +352,23 @@ def test_a_lost_ok_in_the_resume_preamble_costs_milliseconds(job1500):
                              after_sent=b"M104 S210", delay=None)
     assert time.monotonic() - t0 < 2.5 and stats.timeouts == 0 and stats.early >= 1
     assert executed_texts(fw) == preamble + job_texts(lines)[150:]
+
+
+def test_a_refusal_heard_is_waited_for_not_probed(job1500, monkeypatch):
+    """A refused line's answer -- 40 to 60 bytes of error, then Resend and ok -- is
+    longer than an ok, so its Resend can come after the deadline of the line's ok.
+    An error heard means its Resend is on the way: the host waits for it and re-sends
+    the line, with no recovery.  (It used to probe: the probe reached the firmware
+    behind the refusal's drain, was refused in turn and drained the fence sent behind
+    it, a 20 ms back-off on about one refused line in four at 250000 baud.)  A 50 ms
+    allowance floor, and the Resend 80 ms behind its error, past it."""
+    import printer.link
+    monkeypatch.setattr(printer.link, "RTO_MIN", 0.05)
+    lines = job1500[:120]
+    fw, stats = _stream_late(lines, proxy=_SlowResend, armed_by=b"N60 ", delay=0.08,
+                             sim={"baud": 250000}, spoil={60: (-2, b"?")})
+    assert executed_texts(fw) == job_texts(lines)
+    assert stats.resends == 1 and (stats.early, stats.recoveries, stats.fills) == (0, 0, 0), stats
 
 
 def test_advanced_ok_a_lost_ok_needs_no_fence(job1500):
