@@ -23,6 +23,8 @@ __plugin_pythoncompat__ = ">=3.11,<4"
 
 
 def __plugin_load__():
-    global __plugin_implementation__
+    global __plugin_implementation__, __plugin_hooks__
     from .plugin import Qr3dPlugin
     __plugin_implementation__ = Qr3dPlugin()
+    __plugin_hooks__ = {"octoprint.server.api.before_request":
+                        lambda *args, **kwargs: [__plugin_implementation__.refuse_unknown_profile]}

@@ -126,6 +126,27 @@ class Qr3dPlugin(octoprint.plugin.SlicerPlugin,
             flask.abort(404, description="no picture: qr3d has not checked a sliced code yet")
         return flask.send_file(str(path), mimetype="image/png", max_age=0)
 
+    def refuse_unknown_profile(self):
+        """Before OctoPrint's API handles a request: a qr3d slice that names a
+        slicing profile which does not exist is refused (400, naming it and the
+        ones there are).  OctoPrint itself would slice with the default profile
+        instead (slicing._temporary_profile): a print made with settings other
+        than the ones asked for."""
+        req = flask.request
+        if req.method != "POST" or not req.path.startswith("/api/files/"):
+            return None
+        data = req.get_json(silent=True)
+        if not isinstance(data, dict) or data.get("command") != "slice" or data.get("slicer") != SLICER:
+            return None
+        name = data.get("profile")
+        if not name:
+            return None                  # none named: the default, as OctoPrint documents
+        have = self._slicing_manager.all_profiles(SLICER, require_configured=False)
+        if name in have:
+            return None
+        return flask.make_response(flask.jsonify(
+            error=f"qr3d has no slicing profile {name!r} (there are: {', '.join(sorted(have))})"), 400)
+
     # ------------------------------------------------------------ events
 
     def on_event(self, event, payload):

@@ -338,3 +338,24 @@ def test_bad_input_fails_with_qr3ds_message(octoprint):
     ev = op.wait_event(DONE, since=since, timeout=60, where=lambda p: p["gcode"] == "bad2.gcode")
     assert ev["type"] == "SlicingFailed"
     assert "--set: process.infill_pattern: must be 'rectilinear' or 'grid'" in ev["payload"]["reason"]
+
+
+def test_an_unknown_profile_is_refused_not_replaced(octoprint):
+    """OctoPrint slices with its default profile when the one named does not exist;
+    qr3d refuses the request instead, before anything starts."""
+    op = octoprint
+    upload(op, "tag.json", json.dumps(tag_doc()))
+    since = op.mark()
+    r = slice_request(op, "tag.json", "typo.gcode", profile="zortrax-m200-abss")
+    assert r.status_code == 400, r.text
+    have = sorted(op.get("/api/slicing/qr3d/profiles").json())
+    assert "zortrax-m200-abs" in have
+    assert r.json()["error"] == (f"qr3d has no slicing profile 'zortrax-m200-abss' "
+                                 f"(there are: {', '.join(have)})")
+    time.sleep(1.0)
+    assert not [m for m in op.messages_since(since) if "event" in m
+                and m["event"]["type"].startswith("Slicing")]
+    assert "typo.gcode" not in files(op)
+    assert slice_request(op, "tag.json", "typo.gcode", profile="zortrax-m200-abs",
+                         **{f"profile.{k}": v for k, v in TAG_OVERRIDES.items()}).status_code == 202
+    assert op.wait_event(DONE, since=since, timeout=120)["type"] == "SlicingDone"
