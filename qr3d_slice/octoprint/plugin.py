@@ -85,7 +85,9 @@ class Qr3dPlugin(octoprint.plugin.SlicerPlugin,
         return True
 
     def get_template_configs(self):
-        return [{"type": "tab", "name": "qr3d", "template": "qr3d_tab.jinja2"}]
+        return [{"type": "tab", "name": "qr3d", "template": "qr3d_tab.jinja2"},
+                {"type": "settings", "name": "qr3d", "template": "qr3d_settings.jinja2",
+                 "custom_bindings": False}]
 
     def is_api_protected(self):
         return True

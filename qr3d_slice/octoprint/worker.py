@@ -113,7 +113,7 @@ def code_check(res, picture: str, require: str, report: Reporter) -> dict:
     atomic_write(picture, png_bytes(c.rendering))
     verdict = "reads" if c.readable else "does NOT read"
     report.progress(CHECKED, f"check: the code {verdict}")
-    return {"has_code": True, "readable": bool(c.readable),
+    return {"has_code": True, "readable": bool(c.readable), "require": require,
             "detectors": [d.line() for d in c.results]}
 
 

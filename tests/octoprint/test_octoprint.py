@@ -359,3 +359,23 @@ def test_an_unknown_profile_is_refused_not_replaced(octoprint):
     assert slice_request(op, "tag.json", "typo.gcode", profile="zortrax-m200-abs",
                          **{f"profile.{k}": v for k, v in TAG_OVERRIDES.items()}).status_code == 202
     assert op.wait_event(DONE, since=since, timeout=120)["type"] == "SlicingDone"
+
+
+def test_the_require_setting_reaches_the_check(octoprint):
+    """Settings > qr3d: "every decoder must read" goes into the slice's check (and the
+    page that sets it is in OctoPrint's settings dialog)."""
+    op = octoprint
+    assert 'id="qr3d_require"' in op.get("/").text
+    assert op.get("/api/settings").json()["plugins"]["qr3d"]["require"] == "any"
+    r = op.post("/api/settings", json={"plugins": {"qr3d": {"require": "all"}}})
+    assert r.status_code == 200, r.text
+    try:
+        upload(op, "tag.json", json.dumps(tag_doc()))
+        since = op.mark()
+        assert slice_request(op, "tag.json", "all.gcode",
+                             **{f"profile.{k}": v for k, v in TAG_OVERRIDES.items()}).status_code == 202
+        assert op.wait_event(DONE, since=since, timeout=120)["type"] == "SlicingDone"
+        check = op.get("/api/plugin/qr3d").json()["last"]["result"]["check"]
+        assert check["require"] == "all" and check["has_code"]
+    finally:
+        op.post("/api/settings", json={"plugins": {"qr3d": {"require": "any"}}})

@@ -26,9 +26,11 @@ $(function () {
             var c = self.check();
             if (!c) return "";
             if (!c.has_code) return gettext("This part carries no code.");
+            var by = c.require === "all" ? gettext("qr3d check, every decoder") : gettext("qr3d check");
             return c.readable
-                ? gettext("The code reads (qr3d check).")
-                : gettext("The code does NOT read (qr3d check): do not print this part as it is.");
+                ? gettext("The code reads") + " (" + by + ")."
+                : gettext("The code does NOT read") + " (" + by + "): " +
+                  gettext("do not print this part as it is.");
         });
         self.detectors = ko.pureComputed(function () {
             var c = self.check();
