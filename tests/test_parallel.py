@@ -64,17 +64,20 @@ def test_a_part_slices_with_one_blas_thread(monkeypatch):
     from qr3d_slice.pipeline import slice_part
 
     seen = []
-    real = slicing.slice_solid
 
-    def spy(*args, **kwargs):
+    class Seen(Exception):
+        pass
+
+    def spy(*args, **kwargs):       # the slice's threads seen, the rest of the slice is not needed
         seen.append([i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"])
-        return real(*args, **kwargs)
+        raise Seen
 
     monkeypatch.setattr(slicing, "slice_solid", spy)
     part = part_from_dict(small_doc(), file="small.json", base_dir=None,
                           sets=["process.layer_height_mm=0.29", "process.raft=false"])
     with threadpool_limits(limits=2, user_api="blas"):
-        slice_part(part)
+        with pytest.raises(Seen):
+            slice_part(part)
         after = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
     assert seen and all(n == 1 for n in seen[0])
-    assert after and all(n <= 2 for n in after)        # given back as it was
+    assert after and all(n <= 2 for n in after)        # given back as it was, also on an error
