@@ -198,7 +198,6 @@ class Link:
         # (the last 64: late oks come soon); a late ok of one moves its count to late
         self._maybe_late: deque[frozenset[int]] = deque(maxlen=64)
         self._last_error: LineError | None = None
-        self._error_heard = False      # the last line heard was an error (see _answering)
         self._error_t = 0.0            # when the last error line came
         self._token = 0
         self._stale_fences: set[int] = set()
@@ -296,10 +295,9 @@ class Link:
         """Handling every response gets, whatever the state."""
         if isinstance(r, Noise):
             return                      # garbage neither proves life nor changes state
-        self._error_heard = isinstance(r, LineError)     # its Resend is on the way
-        if self._error_heard:
-            self._error_t = self.clock()
         self._quiet_since = self._heard = self.clock()
+        if isinstance(r, LineError):
+            self._error_t = self._heard    # its Resend is on the way (_answering)
         if not isinstance(r, Start):
             self._alive = self._heard
             self._on_life(self._heard)
@@ -851,7 +849,7 @@ class Link:
     def _answering(self) -> bool:
         """Whether the printer is in the middle of an answer: part of a line has come,
         or an error line whose Resend has not."""
-        return bool(self._rx) or self._error_heard
+        return bool(self._rx) or self._error_t == self._heard   # the last line heard
 
     def _answer_time(self) -> float:
         """Long enough for the rest of the longest answer (a refusal: ~60 bytes of

@@ -80,7 +80,8 @@ def check_printable(gcode: str, profile, *, source: str) -> None:
 
 
 def check_start_gcode(profile) -> None:
-    """The profile's start G-code against the printer's limits, before any work.
+    """The profile's start G-code against the printer's limits, before any work
+    (called where a command reads its part: the command line, a batch, OctoPrint).
 
     It is the written file's first motion block (only heater targets and M107
     come before it), so this reads it exactly as check_printable will read the
@@ -119,7 +120,6 @@ def slice_part(part: Part, progress: Progress = _quiet, *,
         seconds[stage] = now - t
         t = now
 
-    check_start_gcode(part.profile)
     part = embedded(part, progress, until_readable=until_readable, memo=memo)
     lap("embed")
     profile = part.profile

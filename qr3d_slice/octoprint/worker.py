@@ -61,6 +61,7 @@ def load(request: dict):
     sets still apply, in the command line's order)."""
     from ..jsonio import load_json_file
     from ..partfile import is_step_path, part_from_dict, step_document
+    from ..pipeline import check_start_gcode
     from . import options as opts
     from .profiles import relabel, toml_file
 
@@ -79,8 +80,10 @@ def load(request: dict):
                 doc = load_json_file(model)
                 if isinstance(doc, dict):
                     doc = dict(doc, profile=str(toml))
-            return part_from_dict(doc, file=model.name, base_dir=model.parent,
+            part = part_from_dict(doc, file=model.name, base_dir=model.parent,
                                   sets=data.get("sets", []), path=model)
+            check_start_gcode(part.profile)
+            return part
         except QR3DError as e:
             raise relabel(e, toml, label) from None
 
