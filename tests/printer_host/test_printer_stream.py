@@ -371,10 +371,14 @@ def test_a_refusal_heard_is_waited_for_not_probed(job1500, monkeypatch):
     assert stats.resends == 1 and (stats.early, stats.recoveries, stats.fills) == (0, 0, 0), stats
 
 
-def test_advanced_ok_a_lost_ok_needs_no_fence(job1500):
+def test_advanced_ok_a_lost_ok_needs_no_fence(job1500, monkeypatch):
     """ADVANCED_OK: a lost ok's probe answers "Resend: <the line after the last sent>":
     the firmware took every line, nothing is re-sent, and any late ok names its line,
-    so the recovery ends there, without a fence's round trip."""
+    so the recovery ends there, without a fence's round trip.  (A 50 ms allowance
+    floor, as below: this host's hiccups must not add recoveries of their own.)"""
+    import printer.link
+    monkeypatch.setattr(printer.link, "RTO_MIN", 0.05)
+
     def fences(fw):
         return [e.text for e in fw.executed if e.text.startswith("M8888")]
 
@@ -400,10 +404,14 @@ def test_advanced_ok_a_late_ok_behind_the_probes_resend_counts_late(job1500, mon
     assert (stats.early, stats.late, stats.recoveries, stats.fills) == (1, 1, 0, 0), stats
 
 
-def test_advanced_ok_names_its_line_when_the_resends_ok_is_lost(job1500):
+def test_advanced_ok_names_its_line_when_the_resends_ok_is_lost(job1500, monkeypatch):
     """ADVANCED_OK: the recovery of a lost ok ends at the probe's Resend; the plain ok
     behind that Resend is lost too.  The next "ok N.." names its line: it must not be
-    taken for the Resend's (the host would then miss that line's ok and probe again)."""
+    taken for the Resend's (the host would then miss that line's ok and probe again).
+    (A 50 ms allowance floor: on a loaded machine this host's own hiccups added early
+    probes, and one near line 60 made a second recovery of its own.)"""
+    import printer.link
+    monkeypatch.setattr(printer.link, "RTO_MIN", 0.05)
     lines = job1500[:120]
     fw, stats = _stream_late(lines, sim={"advanced_ok": 1}, after_sent=b"N60 ",
                              ok_sent=b"ok N60 ", count=2, armed_by=b"N60 ",
