@@ -3,7 +3,9 @@ run leaves nothing behind.
 
 `check_outputs` runs before any work: every output path a command was given
 must be writable (its folder exists, it is not a folder, it does not end in
-a slash), so a bad name fails in a second, not after the slicing.
+a slash), so a bad name fails in a second, not after the slicing; and none
+may be a file the run reads (the part file, its STEP file, the profile),
+which writing would replace.
 
 `write_outputs` writes a command's outputs all or none.  Each regular file
 is staged as a temporary file in its destination's folder (same file
@@ -41,9 +43,12 @@ def _special(st: os.stat_result) -> bool:
     return stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) or stat.S_ISFIFO(st.st_mode)
 
 
-def check_outputs(paths: Iterable[str | os.PathLike | None]) -> None:
-    """QR3DError for the first path that cannot be an output (None: none given)."""
+def check_outputs(paths: Iterable[str | os.PathLike | None],
+                  inputs: Iterable[tuple[str | os.PathLike, str]] = ()) -> None:
+    """QR3DError for the first path that cannot be an output (None: none given).
+    inputs: (path, what it is) of the files the run reads; none may be written."""
     seen = set()
+    read = [(p, what) for p, what in inputs if str(p) != "-" and os.path.exists(p)]
     for p in paths:
         if p is None or str(p) == "-":
             continue
@@ -54,6 +59,11 @@ def check_outputs(paths: Iterable[str | os.PathLike | None]) -> None:
         if real in seen:
             raise _fail(p, "is given for two outputs")
         seen.add(real)
+        if os.path.exists(real):
+            for src, what in read:
+                if os.path.samefile(real, src):     # hard links and symlinks too
+                    raise _fail(p, f"is {what}, which this run reads: writing it would "
+                                   "replace it; give the output another name")
         if os.path.isdir(real):
             raise _fail(p, "is a folder; give a file name")
         folder = os.path.dirname(real) or "."

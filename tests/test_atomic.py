@@ -86,3 +86,18 @@ def test_check_outputs_refuses_one_file_for_two_outputs(tmp_path):
     with pytest.raises(QR3DError, match="two outputs"):
         check_outputs([tmp_path / "a.gcode", None, "-", tmp_path / "a.gcode"])
     check_outputs([tmp_path / "a.gcode", "-", None, "-"])
+
+
+def test_check_outputs_refuses_a_file_the_run_reads(tmp_path):
+    """An output that is one of the run's inputs -- by its name, a symlink or a
+    hard link -- would replace it: refused, naming what it is."""
+    part = tmp_path / "part.json"
+    part.write_text("{}")
+    (tmp_path / "link.json").symlink_to(part)
+    os.link(part, tmp_path / "hard.json")
+    inputs = [(part, "the part file"), ("-", "stdin"), (tmp_path / "gone.step", "the STEP file")]
+    for name in ("part.json", "link.json", "hard.json"):
+        with pytest.raises(QR3DError, match="is the part file, which this run reads"):
+            check_outputs([tmp_path / name], inputs)
+    check_outputs([tmp_path / "part.gcode", tmp_path / "gone.step", "-"], inputs)
+    assert part.read_text() == "{}"

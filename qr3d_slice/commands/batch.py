@@ -20,7 +20,7 @@ from .. import __version__
 from ..errors import QR3DError
 from .common import (DEFAULT_PROFILE, _QR_OPTIONS, _numbers, _ob_lim, _options_qr,
                      add_set_argument, add_until_readable, finite_float, is_step,
-                     positive_float, progress, warn)
+                     part_inputs, positive_float, progress, warn)
 
 EXIT_SOME_FAILED = 3
 
@@ -110,7 +110,8 @@ def _document(args, first_payload: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..batch.manifest import Manifest, folder_is_usable
+    from ..atomic import check_outputs
+    from ..batch.manifest import CSV, JSONL, Manifest, folder_is_usable
     from ..batch.payloads import read_rows, resolve_versions
     from ..batch.run import DaskEngine, InlineEngine, Options, run_batch
     from ..batch.work import part_with_payload, source_of
@@ -128,6 +129,9 @@ def run(args: argparse.Namespace) -> int:
                           path=None if args.part == "-" else Path(args.part))
     for w in part.warnings:
         warn(w)
+    if Path(args.output).is_dir():    # the manifest, rewritten as rows finish, is not read
+        check_outputs([Path(args.output) / JSONL, Path(args.output) / CSV],
+                      [(args.data, "the data file"), *part_inputs(part)])
     check_start_gcode(part.profile)
     if part.qr is None:
         raise QR3DError(args.part, "qr", "the part has no QR code: a batch needs one (its "

@@ -14,7 +14,7 @@ import argparse
 import sys
 import time
 
-from ..atomic import atomic_write, check_outputs
+from ..atomic import atomic_write
 from ..errors import QR3DError
 from .common import add_part_arguments, finite_float, load_part, read_text, warn
 
@@ -61,8 +61,8 @@ def run(args: argparse.Namespace) -> int:
     from ..pipeline import embed_code
 
     material_rgb(args.material)              # bad colours fail before any work
-    check_outputs([args.png])
-    part = load_part(args)
+    part = load_part(args, outputs=[args.png],
+                     inputs=[(args.from_gcode, "the G-code")] if args.from_gcode else [])
     if part.qr is None:
         raise QR3DError(args.part, "qr", "the part has no QR code to check")
     t0 = time.perf_counter()

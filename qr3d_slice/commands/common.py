@@ -92,13 +92,20 @@ def _options_qr(args: argparse.Namespace) -> dict | None:
     return qr
 
 
-def load_part(args: argparse.Namespace, *, geometry: bool = True):
+def load_part(args: argparse.Namespace, *, geometry: bool = True, outputs=(), inputs=()):
     """Read args.part with args.sets, printing the reader's warnings.  A bare
-    STEP file stands for a part file with that geometry (partfile.step_document)."""
+    STEP file stands for a part file with that geometry (partfile.step_document).
+
+    outputs: the command's output paths, checked before the part is read (a bad
+    name fails at once) and again once it is: none may be a file the run reads
+    (the part file, its STEP file, its profile file, or any of inputs: (path, what))."""
     from pathlib import Path
 
+    from ..atomic import check_outputs
     from ..partfile import part_from_dict, read_part, step_document
     from ..pipeline import check_start_gcode
+    outputs, inputs = list(outputs), list(inputs)
+    check_outputs(outputs, [(args.part, _file_kind(args.part))] + inputs)
     if is_step(args.part):
         qr = _options_qr(args)
         doc = step_document(args.part, qr=qr, profile=args.profile or DEFAULT_PROFILE)
@@ -114,8 +121,32 @@ def load_part(args: argparse.Namespace, *, geometry: bool = True):
         part = read_part(args.part, sets=args.sets, geometry=geometry)
     for w in part.warnings:
         warn(w)
+    check_outputs(outputs, part_inputs(part) + inputs)
     check_start_gcode(part.profile)     # before any work, and `validate` says it too
     return part
+
+
+def _file_kind(path: str) -> str:
+    return "the STEP file" if is_step(path) else "the part file"
+
+
+def part_inputs(part) -> list[tuple[str, str]]:
+    """(path, what) of the files a loaded part was read from, which no output may
+    replace: the part file, its STEP file, its profile file."""
+    from pathlib import Path
+
+    from ..profile import is_bundled_name
+    files = []
+    if part.path is not None:
+        files.append((str(part.path), _file_kind(str(part.path))))
+    if part.is_step:
+        step = Path(part.solid.file)
+        if not step.is_absolute():
+            step = (Path.cwd() if part.path is None else part.path.resolve().parent) / step
+        files.append((str(step), "the part's STEP file"))
+    if not is_bundled_name(part.profile_ref):
+        files.append((part.profile.origin, "the part's profile file"))
+    return files
 
 
 def add_until_readable(p: argparse.ArgumentParser) -> None:

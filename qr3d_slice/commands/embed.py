@@ -7,7 +7,8 @@ import json
 import sys
 
 from ..atomic import check_outputs, write_outputs
-from .common import add_part_arguments, add_until_readable, load_part, progress, warn
+from ..errors import QR3DError
+from .common import add_part_arguments, add_until_readable, load_part, part_inputs, progress, warn
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -29,10 +30,14 @@ def run(args: argparse.Namespace) -> int:
     from ..pipeline import embed_code
 
     pngs = [f"{args.png}-obscurance.png", f"{args.png}-shaded.png"] if args.png else []
-    check_outputs([args.output, args.report, args.stl, *pngs])     # before any work
-    part = load_part(args)
-    if part.is_step and args.output != "-" and step_beside(args.output):
-        check_outputs([step_beside(args.output)])
+    part = load_part(args, outputs=[args.output, args.report, args.stl, *pngs])
+    beside = step_beside(args.output) if part.is_step and args.output != "-" else None
+    if beside:
+        try:
+            check_outputs([args.output, beside], part_inputs(part))
+        except QR3DError as e:        # say why a file that was not named is written
+            raise QR3DError(beside, None, f"{args.output}'s embedded solid goes here, but "
+                            f"this file {e.message}") from None
     emb = embed_code(part, progress, until_readable=args.until_readable)
     for w in emb.warnings:
         warn(w)

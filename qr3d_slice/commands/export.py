@@ -15,14 +15,12 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..atomic import check_outputs
     from ..export import export_format, export_solid
     from ..pipeline import checked_solid, embedded
     from ..solid import DEFAULT_TOL_MM
 
     fmt = export_format(args.output)          # a bad name fails before any work
-    check_outputs([args.output])
-    part = embedded(load_part(args), progress)
+    part = embedded(load_part(args, outputs=[args.output]), progress)
     solid = checked_solid(part, args.tol or DEFAULT_TOL_MM)
     export_solid(solid, args.output, fmt)
     progress(f"wrote {args.output}: {len(solid.mesh.faces)} triangles")

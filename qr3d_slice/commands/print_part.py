@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..atomic import atomic_write, check_outputs
+from ..atomic import atomic_write
 from .common import add_part_arguments, add_until_readable, load_part, progress
 from .streaming import add_stream_arguments, send
 
@@ -18,8 +18,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..pipeline import slice_part
-    check_outputs([args.gcode, args.log])
-    part = load_part(args)
+    part = load_part(args, outputs=[args.gcode, args.log])
     res = slice_part(part, progress, until_readable=args.until_readable)
     if args.gcode:
         atomic_write(args.gcode, res.gcode)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..atomic import atomic_write, check_outputs
+from ..atomic import atomic_write
 from .common import add_part_arguments, add_until_readable, load_part, progress
 
 
@@ -16,8 +16,8 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..pipeline import slice_part
-    check_outputs([args.output])
-    res = slice_part(load_part(args), progress, until_readable=args.until_readable)
+    part = load_part(args, outputs=[args.output])
+    res = slice_part(part, progress, until_readable=args.until_readable)
     atomic_write(args.output, res.gcode)
     pl = res.placement
     progress(f"placed the part at +({pl.dx:.2f}, {pl.dy:.2f}, {pl.dz:.2f}) mm on the bed; "

@@ -19,6 +19,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..profile import load_profile
-    check_outputs([args.log])
+    profile = load_profile(args.profile)
+    check_outputs([args.log], [(args.gcode, "the G-code"), (profile.origin, "the profile file")])
     return send(read_text(args.gcode, "G-code").splitlines(), args,
-                profile=load_profile(args.profile), source=args.gcode)
+                profile=profile, source=args.gcode)

@@ -63,6 +63,18 @@ def test_output_folder_that_is_a_file(part, tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "part.json", "s.txt"]
 
 
+def test_the_list_read_is_not_the_manifest_written(part, tmp_path, capsys):
+    """The manifest is rewritten as codes finish: a list that is the output folder's
+    manifest.csv (a re-run from it) is refused, not read and then replaced."""
+    out = tmp_path / "out"
+    out.mkdir()
+    data = out / "manifest.csv"
+    data.write_text("url\nSN-1\n")
+    assert main(["batch", str(part), "--data", str(data), "-o", str(out)]) == 2
+    assert "manifest.csv: is the data file, which this run reads" in capsys.readouterr().err
+    assert data.read_text() == "url\nSN-1\n" and [p.name for p in out.iterdir()] == ["manifest.csv"]
+
+
 def test_missing_list_and_embedded_part(part, tmp_path, capsys):
     assert main(["batch", str(part), "--data", str(tmp_path / "none.csv"),
                  "-o", str(tmp_path / "out")]) == 2

@@ -1,6 +1,8 @@
 """Bad option values and output paths fail at once, before any work, with
 exit status 2, and leave no file behind."""
 
+from pathlib import Path
+
 import pytest
 
 from qr3d_slice.cli import main
@@ -54,6 +56,50 @@ def test_bad_outputs_fail_before_any_work(argv, phrase, capsys, tmp_path, monkey
     err = capsys.readouterr().err
     assert err.startswith("qr3d: error: ") and phrase in err
     assert list(tmp_path.iterdir()) == []        # nothing written, not even e.json
+
+
+def test_no_output_replaces_a_file_the_run_reads(capsys, tmp_path, monkeypatch):
+    """The part file, its STEP file, its profile file and a G-code read are never
+    written over, by their name or through a link, and nothing is written.
+    (`embed rod.step -o rod.json` used to write the embedded solid over rod.step,
+    the user's own CAD file: the one output not named on the command line.)"""
+    import json
+    import shutil
+
+    from support import step_parts
+    from support.parts import tag_doc
+    monkeypatch.chdir(tmp_path)
+    step_parts.write(step_parts.plate(), tmp_path / "rod.step")
+    shutil.copy(EXAMPLES.parent / "profiles" / "zortrax-m200-abs.toml", "my.toml")
+    doc = tag_doc()
+    doc["profile"] = "my.toml"
+    Path("tag.json").write_text(json.dumps(doc))
+    Path("job.gcode").write_text("G28\n")
+    Path("link.json").symlink_to("tag.json")
+    Path("link.stl").symlink_to("tag.json")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    cases = [
+        (["embed", "rod.step", "--data", "R1", "--at", "30,20,8", "-o", "rod.json"],
+         "rod.step: rod.json's embedded solid goes here, but this file is the STEP file"),
+        (["embed", "rod.step", "--data", "R1", "--at", "30,20,8", "-o", "rod.step"],
+         "rod.step: is the STEP file"),
+        (["slice", "tag.json", "-o", "tag.json"], "tag.json: is the part file"),
+        (["slice", "tag.json", "-o", "link.json"], "link.json: is the part file"),
+        (["export", "tag.json", "-o", "link.stl"], "link.stl: is the part file"),
+        (["embed", "tag.json", "-o", "e.json", "--report", "my.toml"],
+         "my.toml: is the part's profile file"),
+        (["print", "tag.json", "--port", "sim://", "--log", "tag.json"], "is the part file"),
+        (["check", "tag.json", "--from-gcode", "job.gcode", "--png", "job.gcode"],
+         "job.gcode: is the G-code"),
+        (["stream", "job.gcode", "--port", "sim://", "--log", "job.gcode"], "is the G-code"),
+        (["stream", "job.gcode", "--port", "sim://", "--profile", "my.toml", "--log", "my.toml"],
+         "is the profile file"),
+    ]
+    for argv, phrase in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert phrase in err and "Traceback" not in err, (argv, err)
+        assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before, argv
 
 
 def test_slice_refuses_start_gcode_beyond_the_printer(capsys, tmp_path):
