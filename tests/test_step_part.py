@@ -178,6 +178,25 @@ def test_a_part_file_with_step_is_written_beside_its_step(made, tmp_path, capsys
     assert main(["check", str(out)]) == 0
 
 
+def test_a_code_on_a_knot_of_a_whole_cylinder(tmp_path):
+    """A rod lying on the bed, the code on its side at a third of a turn: Open
+    CASCADE's B-spline of a whole cylinder has triple knots every 120 degrees, and
+    the code's centre line fell on one (internal error: Geom_BSplineSurface: # U
+    Poles and degree mismatch)."""
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir
+    rod = sp._solid(BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(0, 0, 20), gp_Dir(1, 0, 0)),
+                                              20.0, 60.0).Shape())
+    src = sp.write(rod, tmp_path / "rod.step")
+    out = tmp_path / "rod.qr.step"
+    at = f"30,{20 * np.sin(2 * np.pi / 3)},{20 + 20 * np.cos(2 * np.pi / 3)}"
+    assert main(["embed", str(src), "--at", at, "--data", DATA, "-o", str(out)]) == 0
+    part = read_part_of(out)
+    solid = part.solid.brep.solid
+    assert brep.is_valid(solid) and brep.is_closed(solid)
+    assert part.qr.embedded.global_offsets >= 1 and brep.volume(solid) < brep.volume(rod)
+
+
 def test_a_file_in_inches_embeds_in_mm(tmp_path, capsys):
     src = sp.write(sp.filleted_plate(), tmp_path / "inch.step", unit="INCH")
     dst = tmp_path / "inch.qr.step"

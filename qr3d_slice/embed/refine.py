@@ -63,14 +63,32 @@ def _weight(t: np.ndarray, lo_edge: float, code_lo: float, code_hi: float, hi_ed
     return s * s * (3 - 2 * s)
 
 
+def _insertable(knots: np.ndarray, degree: int, new: np.ndarray) -> np.ndarray:
+    """The knots to insert: each one within rounding of a knot the patch has is that
+    knot, and none raises a knot past the degree.  A code line can fall on a knot of
+    full multiplicity (Open CASCADE's B-spline of a whole cylinder has one every
+    120 degrees): the net has that line already, and one more would tear it."""
+    eps = 1e-12 * max(1.0, float(np.abs(knots).max()))
+    vals, mults = np.unique(knots, return_counts=True)
+    count = dict(zip(vals.tolist(), mults.tolist()))
+    out = []
+    for t in np.sort(new):
+        i = int(np.argmin(np.abs(vals - t)))
+        t = float(vals[i]) if abs(vals[i] - t) <= eps else float(t)
+        if count.get(t, 0) < degree:
+            count[t] = count.get(t, 0) + 1
+            out.append(t)
+    return np.array(out)
+
+
 def refine(surf: BSplineSurface, frame: QRFrame, ck: CodeKnots) -> RefinedSurface:
     p, q = surf.degree
     strips = surf.split(u=ck.u_span)
     left, strip, right = strips[0][0], strips[1][0], strips[2][0]
     cols = strip.split(v=ck.v_span)[0]
     bottom, middle, top = cols
-    ref = middle.insert_knots(np.concatenate([ck.u_transient, ck.u]),
-                              np.concatenate([ck.v_transient, ck.v]))
+    ref = middle.insert_knots(_insertable(middle.knots_u, p, np.concatenate([ck.u_transient, ck.u])),
+                              _insertable(middle.knots_v, q, np.concatenate([ck.v_transient, ck.v])))
     gu, gv = greville(ref.knots_u, p), greville(ref.knots_v, q)
     nu, nv = ref.shape
     tol_u = 1e-9 * (ck.u[-1] - ck.u[0])
