@@ -551,6 +551,18 @@ def face_nearest(solid: BrepSolid | TopoDS_Solid, point,
     return i, float(d), (float(u), float(v))
 
 
+def seam_distance(face: TopoDS_Face, point) -> float | None:
+    """How far (mm) `point` is from the face's seam, the edge where a face that
+    closes on itself (a whole cylinder, cone, sphere) meets itself; None if it
+    has none."""
+    seams = [TopoDS.Edge(e) for e in _iterate(face, TopAbs_EDGE)
+             if BRep_Tool.IsClosed_s(TopoDS.Edge(e), face)]
+    if not seams:
+        return None
+    v = _vertex(np.asarray(point, float))
+    return min(BRepExtrema_DistShapeShape(v, e).Value() for e in seams)
+
+
 def code_clearance(face: TopoDS_Face | FaceSurface, uv, outline: bool = True) -> float:
     """How far the points at our parameters `uv` (N, 2) -- a code's outline
     with its buffer and transient zones, sampled -- stay inside the face's

@@ -197,6 +197,25 @@ def test_a_code_on_a_knot_of_a_whole_cylinder(tmp_path):
     assert part.qr.embedded.global_offsets >= 1 and brep.volume(solid) < brep.volume(rod)
 
 
+def test_a_code_across_a_cylinders_seam_is_a_clear_error(tmp_path, capsys):
+    """The same rod's seam runs along its top, where a code on a lying rod goes:
+    the code would straddle both ends of the face's parameters.  That is said as
+    such, with how far to move it (it said "too distorted: knot lines would
+    cross"), and nothing is written."""
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir
+    rod = sp._solid(BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(0, 0, 20), gp_Dir(1, 0, 0)),
+                                              20.0, 60.0).Shape())
+    src = sp.write(rod, tmp_path / "rod.step")
+    assert main(["embed", str(src), "--at", "30,0,40", "--data", DATA, "-o",
+                 str(tmp_path / "rod-qr.json")]) == 2
+    err = capsys.readouterr().err
+    assert (f"{src}: qr.at: the code with its buffer and transient zones crosses the seam of "
+            "face:0, the edge where that closed face meets itself, 0.0 mm from the code's "
+            "centre") in err and "away from the seam" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rod.step"]
+
+
 def test_a_file_in_inches_embeds_in_mm(tmp_path, capsys):
     src = sp.write(sp.filleted_plate(), tmp_path / "inch.step", unit="INCH")
     dst = tmp_path / "inch.qr.step"

@@ -110,6 +110,24 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     return embedding(gr)
 
 
+def _across_seam(part: Part, surf: BSplineSurface, uv0, grid: CodeGrid) -> QR3DError | None:
+    """Why a STEP face's code does not go on: it crosses the face's seam, where
+    the face's parameters wrap (the code would straddle both ends of them)."""
+    if not isinstance(part.solid, StepSolid):
+        return None
+    from ..brep import seam_distance
+    centre = surf.evaluate([uv0[0]], [uv0[1]])[0]
+    d = seam_distance(part.solid.brep.faces[part.solid.face], centre)
+    reach = np.sqrt(2.0) * (grid.half_extent + grid.module_mm)   # to a transient zone's corner
+    if d is None or d >= reach:
+        return None
+    return QR3DError(part.file, "qr.at", f"the code with its buffer and transient zones crosses "
+                     f"the seam of {part.qr.surface}, the edge where that closed face meets "
+                     f"itself, {d:.1f} mm from the code's centre: qr3d cannot groove across it. "
+                     f"Move the code about {reach - d:.1f} mm or more away from the seam (turn "
+                     f"it around the face), or move the seam in CAD")
+
+
 def _placement(part: Part, surf: BSplineSurface, grid: CodeGrid, lm: float, say):
     """Steps 1-3, which the code's size decides and its data does not: the
     centre, the PCA frame, the knot grid with its zones, the refined surface
@@ -121,7 +139,10 @@ def _placement(part: Part, surf: BSplineSurface, grid: CodeGrid, lm: float, say)
         from .disc import disc_refine
         ck, rs = disc_refine(surf, frame, grid, uv0, name=q.surface)
     else:
-        ck = code_knots(surf, frame, grid, uv0, name=q.surface)
+        try:
+            ck = code_knots(surf, frame, grid, uv0, name=q.surface)
+        except QR3DError as e:
+            raise _across_seam(part, surf, uv0, grid) or e
     warnings = []
     if ck.normal_turn_deg > MAX_VIEW_ANGLE_DEG:
         warnings.append(f"the surface's normal turns up to {ck.normal_turn_deg:.1f} degrees from "
