@@ -64,6 +64,11 @@ class CodeKnots:
                                 extrapolate(along_v.ravel(), self.v_lines, self.v)])
 
 
+class KnotsCross(QR3DError):
+    """The code's knot lines, projected onto the surface, cross (the pipeline
+    tells a STEP face's seam from a distorted surface)."""
+
+
 def _initial_uv(surf: BSplineSurface, frame: QRFrame, uv0, pts: np.ndarray):
     """A linear start: uv0 + J^+ (P - origin); None at a pole (J singular)."""
     if frame.pole:
@@ -124,7 +129,7 @@ def code_knots(surf: BSplineSurface, frame: QRFrame, grid: CodeGrid, uv0, *, nam
     ku = _blend_knots(cols_u)
     kv = _blend_knots(rows_v)
     if np.any(np.diff(ku) <= 0) or np.any(np.diff(kv) <= 0):
-        raise QR3DError(None, "qr.at", f"surface {name!r} is too distorted under the code: its "
+        raise KnotsCross(None, "qr.at", f"surface {name!r} is too distorted under the code: its "
                         "knot lines would cross (the iso-parameter lines turn too much across it)")
 
     width = grid.module_mm if transient_mm is None else transient_mm

@@ -26,7 +26,7 @@ from ..qrcode import qr_matrix
 from .frame import QRFrame, build_frame
 from .grid import CodeGrid
 from .groove import GrooveResult, groove
-from .knots import N_TZ, CodeKnots, code_knots
+from .knots import N_TZ, CodeKnots, KnotsCross, code_knots
 from .refine import RefinedSurface, refine
 
 MAX_VIEW_ANGLE_DEG = 20.0   # the paper saw scanning fail beyond about 20 degrees
@@ -141,7 +141,7 @@ def _placement(part: Part, surf: BSplineSurface, grid: CodeGrid, lm: float, say)
     else:
         try:
             ck = code_knots(surf, frame, grid, uv0, name=q.surface)
-        except QR3DError as e:
+        except KnotsCross as e:
             raise _across_seam(part, surf, uv0, grid) or e
     warnings = []
     if ck.normal_turn_deg > MAX_VIEW_ANGLE_DEG:
