@@ -461,6 +461,17 @@ _CONVERTIBLE = {"Plane", "CylindricalSurface", "ConicalSurface", "SphericalSurfa
                 "BSplineSurface", "BezierSurface"}
 
 
+def _whole_turn(lo: float, hi: float, period: float) -> tuple[float, float]:
+    """A face's bounds in a periodic direction, as OCCT's converters take them.
+    A whole turn's come out a rounding off (a cone's: -4e-13 .. 2 pi): wider than
+    the period, which the torus's converter refuses, or starting just below 0,
+    where the cone's makes a B-spline with no poles.  Ends within 1e-9 of the
+    period's multiples are put on them, and the span is at most one period."""
+    snap = lambda t: round(t / period) * period if abs(t / period - round(t / period)) < 1e-9 else t
+    lo, hi = snap(lo), snap(hi)
+    return lo, min(hi, lo + period)
+
+
 def face_surface(face: TopoDS_Face, min_degree: int = 1) -> FaceSurface:
     """The face's surface as an exact NURBS, outward; see FaceSurface.
     min_degree raises lower degrees exactly (a plane comes as bilinear;
@@ -472,6 +483,10 @@ def face_surface(face: TopoDS_Face, min_degree: int = 1) -> FaceSurface:
         raise QR3DError(None, "qr.surface", f"the face's surface is a {kind}, which qr3d "
                         "cannot take as an exact B-spline")
     umin, umax, vmin, vmax = BRepTools.UVBounds_s(face)
+    if s.IsUPeriodic():
+        umin, umax = _whole_turn(umin, umax, s.UPeriod())
+    if s.IsVPeriodic():
+        vmin, vmax = _whole_turn(vmin, vmax, s.VPeriod())
     if kind in ("BSplineSurface", "BezierSurface"):
         g = GeomConvert.SurfaceToBSplineSurface_s(s)          # a copy: ours to change
         if g is s:

@@ -216,6 +216,22 @@ def test_a_code_across_a_cylinders_seam_is_a_clear_error(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rod.step"]
 
 
+@pytest.mark.parametrize("name,at", [("cone", "0,30,15"), ("torus", "0,30,20")])
+def test_a_code_on_a_whole_turn_of_a_cone_or_a_torus(tmp_path, name, at):
+    """A whole turn's bounds come out a rounding off the period: the cone's
+    conversion made a B-spline without poles and the torus's raised (internal
+    errors: NCollection_Array1::Value, Convert_TorusToBSplineSurface)."""
+    solid = getattr(sp, name)()
+    src = sp.write(solid, tmp_path / f"{name}.step")
+    out = tmp_path / f"{name}.qr.step"
+    assert main(["embed", str(src), "--at", at, "--data", DATA, "--module-mm", "0.5",
+                 "-o", str(out)]) == 0
+    part = read_part_of(out)
+    grooved = part.solid.brep.solid
+    assert brep.is_valid(grooved) and brep.is_closed(grooved)
+    assert brep.volume(grooved) < brep.volume(solid)
+
+
 def test_a_file_in_inches_embeds_in_mm(tmp_path, capsys):
     src = sp.write(sp.filleted_plate(), tmp_path / "inch.step", unit="INCH")
     dst = tmp_path / "inch.qr.step"

@@ -25,10 +25,12 @@ from OCP.BRepFilletAPI import BRepFilletAPI_MakeFillet
 from OCP.BRepOffsetAPI import BRepOffsetAPI_ThruSections
 from OCP.BRepPrimAPI import (
     BRepPrimAPI_MakeBox,
+    BRepPrimAPI_MakeCone,
     BRepPrimAPI_MakeCylinder,
     BRepPrimAPI_MakePrism,
     BRepPrimAPI_MakeRevol,
     BRepPrimAPI_MakeSphere,
+    BRepPrimAPI_MakeTorus,
 )
 from OCP.collections import Array1_double, Array1_gp_Pnt, Array1_int
 from OCP.GC import GC_MakeArcOfCircle
@@ -122,6 +124,18 @@ def plate_with_hole(size=(60.0, 40.0, 8.0), hole_at=(48.0, 20.0), radius: float 
 
 def sphere(radius: float = 10.0, centre=(0.0, 0.0, 0.0)) -> TopoDS_Solid:
     return _solid(BRepPrimAPI_MakeSphere(gp_Pnt(*centre), radius).Shape())
+
+
+def cone(r_bottom: float = 40.0, r_top: float = 20.0, height: float = 30.0) -> TopoDS_Solid:
+    """A frustum standing on the bed: its side is a whole turn of a cone."""
+    return _solid(BRepPrimAPI_MakeCone(gp_Ax2(gp_Pnt(0, 0, 0), gp_Dir(0, 0, 1)),
+                                       r_bottom, r_top, height).Shape())
+
+
+def torus(major: float = 30.0, minor: float = 10.0) -> TopoDS_Solid:
+    """A ring lying on the bed: one face, closed in both directions."""
+    return _solid(BRepPrimAPI_MakeTorus(gp_Ax2(gp_Pnt(0, 0, minor), gp_Dir(0, 0, 1)),
+                                        major, minor).Shape())
 
 
 def bottle() -> TopoDS_Solid:
