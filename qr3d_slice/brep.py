@@ -72,7 +72,7 @@ from OCP.TopAbs import (
     TopAbs_SHELL,
     TopAbs_SOLID,
 )
-from OCP.TopExp import TopExp_Explorer
+from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopLoc import TopLoc_Location
 from OCP.TopoDS import (
     TopoDS,
@@ -576,6 +576,18 @@ def seam_distance(face: TopoDS_Face, point) -> float | None:
         return None
     v = _vertex(np.asarray(point, float))
     return min(BRepExtrema_DistShapeShape(v, e).Value() for e in seams)
+
+
+def pole_distance(face: TopoDS_Face, point) -> float | None:
+    """How far (mm) `point` is from the face's nearest pole, a point its parameter
+    lines meet at (the top of a sphere: OCCT's degenerated edge there); None if
+    it has none."""
+    poles = [TopoDS.Edge(e) for e in _iterate(face, TopAbs_EDGE)
+             if BRep_Tool.Degenerated_s(TopoDS.Edge(e))]
+    if not poles:
+        return None
+    v = _vertex(np.asarray(point, float))
+    return min(BRepExtrema_DistShapeShape(v, TopExp.FirstVertex_s(e)).Value() for e in poles)
 
 
 def code_clearance(face: TopoDS_Face | FaceSurface, uv, outline: bool = True) -> float:

@@ -257,6 +257,7 @@ def bad_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("bad")
     sp.write(sp.plate_with_hole(), d / "hole.step")
     sp.write(sp.bottle(), d / "bottle.step")
+    sp.write(sp.sphere(30.0), d / "ball.step")
     return d
 
 
@@ -269,6 +270,11 @@ def bad_dir(tmp_path_factory):
     ("hole", ["--data", DATA], "--data needs --at"),
     # 25 mm of code on the neck, 10 mm tall and 7 mm in radius: too small and too curved
     ("bottle", ["--at", "0,7,45", "--data", DATA], "beyond the surface's edge"),
+    # the top of a ball: a cap's code is re-netted around its pole, not cut into a face
+    # (it said "crosses the face's boundary by 679 mm")
+    ("ball", ["--at", "0,0,30", "--data", DATA], "qr.at: the code is at a pole of face:0, a "
+     "point where its parameter lines meet (as at the top of a sphere), 0.0 mm from the "
+     "code's centre: qr3d grooves a STEP face's code only away from its poles"),
 ])
 def test_bad_step_input_is_a_clear_error_and_writes_nothing(bad_dir, tmp_path, capsys, name,
                                                              args, says):

@@ -128,13 +128,36 @@ def _across_seam(part: Part, surf: BSplineSurface, uv0, grid: CodeGrid) -> QR3DE
                      f"it around the face), or move the seam in CAD")
 
 
+def _at_pole(part: Part, surf: BSplineSurface, uv0, grid: CodeGrid, *,
+             near: bool = False) -> QR3DError | None:
+    """A STEP face's code over a pole (within the reach of its zones, or `near`
+    as the frame found it): a cap's code is re-netted around its pole
+    (embed.disc), which replaces the whole cap; a B-rep face is only cut around
+    the code."""
+    from ..brep import pole_distance
+    centre = surf.evaluate([uv0[0]], [uv0[1]])[0]
+    d = pole_distance(part.solid.brep.faces[part.solid.face], centre)
+    reach = np.sqrt(2.0) * (grid.half_extent + grid.module_mm)   # to a transient zone's corner
+    if not near and (d is None or d >= reach):
+        return None
+    where = "" if d is None else f", {d:.1f} mm from the code's centre"
+    return QR3DError(part.file, "qr.at", f"the code is at a pole of {part.qr.surface}, a point "
+                     f"where its parameter lines meet (as at the top of a sphere){where}: qr3d "
+                     f"grooves a STEP face's code only away from its poles. Move the code so "
+                     f"the pole is outside it and its zones, about {reach:.0f} mm or more away")
+
+
 def _placement(part: Part, surf: BSplineSurface, grid: CodeGrid, lm: float, say):
     """Steps 1-3, which the code's size decides and its data does not: the
     centre, the PCA frame, the knot grid with its zones, the refined surface
     and the wall thickness the grooves must leave."""
     q = part.qr
     uv0 = code_centre(surf, part)
+    if isinstance(part.solid, StepSolid) and (e := _at_pole(part, surf, uv0, grid)):
+        raise e
     frame = build_frame(surf, uv0, grid.size_mm, q.rotate_deg)
+    if frame.pole and isinstance(part.solid, StepSolid):
+        raise _at_pole(part, surf, uv0, grid, near=True)
     if frame.pole:
         from .disc import disc_refine
         ck, rs = disc_refine(surf, frame, grid, uv0, name=q.surface)
