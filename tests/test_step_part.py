@@ -298,3 +298,13 @@ def test_a_file_that_is_not_step_is_an_error(tmp_path, capsys):
     assert main(["slice", str(bad), "-o", str(tmp_path / "x.gcode")]) == 2
     assert "is not a STEP file" in capsys.readouterr().err
     assert not (tmp_path / "x.gcode").exists()
+
+
+def test_validate_says_what_a_bare_step_file_is(tmp_path, capsys):
+    """No empty 'surfaces:' heading for a STEP part without a code, and one face
+    is 'one face'."""
+    src = sp.write(sp.torus(), tmp_path / "ring.step")
+    assert main(["validate", str(src)]) == 0
+    out = capsys.readouterr().out
+    assert "solid: STEP ring.step: one closed solid of 1 face\n" in out
+    assert "surfaces:" not in out and out.endswith("ok\n")

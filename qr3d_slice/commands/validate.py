@@ -22,7 +22,8 @@ def run(args: argparse.Namespace) -> int:
     out = [f"part: {part.name} ({args.part})",
            f"profile: {prof.name} from {prof.origin}" + (" with overrides" if part.overrides else "")
            + (f" and {len(args.sets)} --set" if args.sets else "")]
-    out.append("surfaces:")
+    if part.surfaces:                     # a STEP part without a code has none of its own
+        out.append("surfaces:")
     for name, s in part.surfaces.items():
         if isinstance(s, CompositeSurface):
             n = sum(p.shape[0] * p.shape[1] for p in s.patches)
@@ -36,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
         from ..brep import bounds
         st = part.solid
         unit = "" if st.brep.unit_mm == 1.0 else f", converted from {st.brep.unit} (x {st.brep.unit_mm:g})"
-        out.append(f"solid: STEP {st.file}: one closed solid of {len(st.brep.faces)} faces{unit}"
+        out.append(f"solid: STEP {st.file}: one closed solid of {len(st.brep.faces)} "
+                   f"face{'' if len(st.brep.faces) == 1 else 's'}{unit}"
                    + ("" if st.grooved is None else f"; face:{st.grooved} carries the grooves"))
         lo, hi = bounds(st.brep)
         what = "bounding box"
