@@ -500,9 +500,13 @@ def face_surface(face: TopoDS_Face, min_degree: int = 1) -> FaceSurface:
     if g.IsVPeriodic():
         g.SetVNotPeriodic()
     ours = _our_bspline(g)
-    # does the conversion keep the face surface's parameters?
+    # does the conversion keep the face surface's parameters?  Sampled off the
+    # quarter points: a rational circle runs with its angle at its knots and arc
+    # midpoints, and a half circle's fall on a uniform grid of 5
     (a0, a1), (b0, b1) = ours.domain
-    us, vs = np.linspace(max(a0, umin), min(a1, umax), 5), np.linspace(max(b0, vmin), min(b1, vmax), 5)
+    at = np.array([0.0, 0.137, 0.318, 0.5, 0.641, 0.873, 1.0])
+    ua, ub, va, vb = max(a0, umin), min(a1, umax), max(b0, vmin), min(b1, vmax)
+    us, vs = ua + at * (ub - ua), va + at * (vb - va)
     dev = max(s.Value(u, v).Distance(g.Value(u, v)) for u in us for v in vs)
     same = dev <= 1e-9 * max(ours.scale, 1.0)
     flipped = face.Orientation() == TopAbs_REVERSED

@@ -193,6 +193,24 @@ def test_faces_as_exact_outward_bsplines(read):
     assert any(brep.face_surface(f).flipped for f in read("lofted_top").faces)
 
 
+def test_a_half_cylinder_does_not_pass_for_keeping_its_parameters():
+    """A half turn's conversion is two quarter-circle arcs, whose rational
+    parameter runs with the angle only at their ends and middles: 5 evenly spaced
+    samples of [0, pi] all fall there.  face_surface took the conversion for the
+    face's own parameters, and a code's hole in such a face got pcurves 0.3 mm off
+    the cylinder (an invalid solid after the whole embedding)."""
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
+    half = sp._solid(BRepPrimAPI_MakeCylinder(20.0, 60.0, math.pi).Shape())
+    side = [brep.face_surface(f) for f in brep.BrepSolid.of(half).faces
+            if type(BRep_Tool.Surface_s(f)).__name__ == "Geom_CylindricalSurface"]
+    assert len(side) == 1 and not side[0].same_parameters
+    fs = side[0]
+    ((u0, u1), _), t = fs.surface.domain, 0.3
+    got = fs.face_uv([(u0 + t * (u1 - u0), 30.0)])[0]
+    p = fs.surface.evaluate([u0 + t * (u1 - u0)], [30.0])[0]
+    assert np.linalg.norm(BRep_Tool.Surface_s(fs.face).Value(*got).Coord() - p) < 1e-9
+
+
 # ---------------------------------------------------------------- where
 
 def test_face_nearest_a_point(read):

@@ -232,6 +232,18 @@ def test_a_code_on_a_whole_turn_of_a_cone_or_a_torus(tmp_path, name, at):
     assert brep.volume(grooved) < brep.volume(solid)
 
 
+def test_a_code_on_a_half_cylinder(tmp_path):
+    """A half-round face (a D-shaft, a slot's end): the embedding ended in
+    'replacing face:0 did not give a valid closed solid' (test_brep has why)."""
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
+    half = sp._solid(BRepPrimAPI_MakeCylinder(20.0, 60.0, np.pi).Shape())
+    src = sp.write(half, tmp_path / "half.step")
+    out = tmp_path / "half.qr.step"
+    assert main(["embed", str(src), "--at", "0,20,30", "--data", DATA, "-o", str(out)]) == 0
+    grooved = read_part_of(out).solid.brep.solid
+    assert brep.is_valid(grooved) and brep.volume(grooved) < brep.volume(half)
+
+
 def test_a_file_in_inches_embeds_in_mm(tmp_path, capsys):
     src = sp.write(sp.filleted_plate(), tmp_path / "inch.step", unit="INCH")
     dst = tmp_path / "inch.qr.step"
