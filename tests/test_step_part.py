@@ -197,6 +197,26 @@ def test_a_code_on_a_knot_of_a_whole_cylinder(tmp_path):
     assert part.qr.embedded.global_offsets >= 1 and brep.volume(solid) < brep.volume(rod)
 
 
+def test_a_code_on_the_side_of_a_lying_rod_slices(tmp_path):
+    """The rod's code on its side: its grooved patch's contours run along the
+    patch's v, and every layer ended in 'internal error: the section at z = 6.15
+    does not close' (the open pieces came out with x and y swapped)."""
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir
+    from support.batch_parts import set_args
+    rod = sp._solid(BRepPrimAPI_MakeCylinder(gp_Ax2(gp_Pnt(0, 0, 20), gp_Dir(1, 0, 0)),
+                                              20.0, 60.0).Shape())
+    src = sp.write(rod, tmp_path / "rod.step")
+    gcode = tmp_path / "rod.gcode"
+    assert main(["slice", str(src), "--at", "30,20,20", "--data", DATA, "-o", str(gcode),
+                 *set_args()]) == 0
+    prog = parse_gcode(gcode.read_text())
+    walls = [s for s in prog.segments if s.type and s.type.startswith("WALL")]
+    xs = [x for s in walls for x in (s.x0, s.x1)]
+    assert max(xs) - min(xs) == pytest.approx(60.0, abs=0.5)       # the rod's length, printed
+    assert len(prog.layers) == pytest.approx(40.0 / 0.29, abs=2)
+
+
 def test_a_code_across_a_cylinders_seam_is_a_clear_error(tmp_path, capsys):
     """The same rod's seam runs along its top, where a code on a lying rod goes:
     the code would straddle both ends of the face's parameters.  That is said as

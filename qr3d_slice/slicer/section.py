@@ -312,7 +312,9 @@ class Slicer:
         for a, b in zip(starts.tolist(), ends.tolist()):
             head = np.flatnonzero(OP[a:b])
             r = -int(head[0]) if len(head) else 0      # an open piece starts at its head
-            per_plane[int(P[a])].append(Loop(*(np.roll(x[a:b], r) for x in (XY, UV, PA, KI)),
+            # axis=0: without it np.roll turns the flattened (n, 2) arrays, and an
+            # open piece with an odd head index came out with x and y swapped
+            per_plane[int(P[a])].append(Loop(*(np.roll(x[a:b], r, axis=0) for x in (XY, UV, PA, KI)),
                                              np.roll(AF[a:b], r - 1), closed=not len(head)))
         return [LayerContours(float(z), float(h), tuple(lp)) for z, h, lp in zip(zb, hs, per_plane)], fails
 

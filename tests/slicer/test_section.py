@@ -328,3 +328,27 @@ def test_embedded_qr_code_sections(embedded_wave):
                 r = spec.patches[k].surf.evaluate(lp.uv[m, 0], lp.uv[m, 1])
                 assert np.abs(r[:, 2] - lc.h).max() <= 1e-9
                 assert np.abs(r[:, :2] - lp.xy[m]).max() <= 1e-9
+
+
+@pytest.mark.parametrize("along", ["u", "v"])
+def test_an_open_piece_is_its_surface_points_from_its_head(along):
+    """open_edges (a STEP part's grooved face): a contour running from one patch
+    edge to another is an open Loop starting at its head, each vertex the surface
+    at its (u, v).  A wall whose contour runs along v came out with x and y (and
+    u and v) swapped: the loop was rolled to its head flattened."""
+    from qr3d_slice.bspline import BSplineSurface
+    nu, nv = 7, 4
+    ku = np.r_[[0.0] * 4, np.linspace(0, 1, nu - 2)[1:-1], [1.0] * 4]
+    kv = np.r_[[0.0] * 4, [1.0] * 4]
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = (i / (nu - 1), j / (nv - 1)) if along == "u" else (j / (nv - 1), i / (nu - 1))
+    cp = np.stack([10 * a, 5 + 0.5 * np.sin(i), 10 * b], axis=-1)    # x, wavy y, z
+    wall = BSplineSurface((3, 3), ku, kv, cp)
+    sl = Slicer(SolidSpec.closed([wall], labels=["wall"]), 0.01, open_edges=True)
+    (lp,) = sl.contours(np.array([5.0]))[0].loops
+    assert not lp.closed
+    on = wall.evaluate(lp.uv[:, 0], lp.uv[:, 1])
+    assert np.abs(on[:, :2] - lp.xy).max() < 1e-9 and np.abs(on[:, 2] - 5.0).max() < 2 * EPS_H
+    edge = lp.uv[[0, -1], 0 if along == "u" else 1]
+    assert sorted(edge.tolist()) == [0.0, 1.0]                  # from one edge to the other
+    assert np.ptp(lp.xy[:, 0]) == pytest.approx(10.0)
