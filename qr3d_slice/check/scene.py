@@ -139,6 +139,9 @@ def field_from_patches(patches, frame: QRFrame, grid: CodeGrid, *,
     return HeightField(x0, x0, dx, heights.reshape(n, n))
 
 
+MAX_GCODE_TILT_DEG = 45.0   # the steepest code the print's top view can show
+
+
 def field_from_roads(roads, frame: QRFrame, grid: CodeGrid, *, guess: HeightField | None = None,
                      margin_modules: float = MARGIN_MODULES, iterations: int = 3) -> HeightField:
     """The printed top, `roads.top_height` (machine coordinates, machine =
@@ -152,6 +155,14 @@ def field_from_roads(roads, frame: QRFrame, grid: CodeGrid, *, guess: HeightFiel
     """
     from ..roads import top_height
 
+    tilt = float(np.degrees(np.arccos(np.clip(frame.k[2], -1.0, 1.0))))
+    if tilt > MAX_GCODE_TILT_DEG:
+        # the iteration moves along machine Z: past 45 degrees it no longer finds the
+        # print's surface along k, and on a side it would render the surface's own guess
+        raise QR3DError(None, None, f"the code faces {tilt:.0f} degrees away from up, and the "
+                        f"G-code's print is seen from above (the top of its roads), which shows "
+                        f"a code only up to {MAX_GCODE_TILT_DEG:g} degrees: check the part "
+                        f"itself (without --from-gcode)")
     x0, dx, n = field_geometry(grid, margin_modules)
     if guess is not None:                 # its lattice (the surface's field)
         x0, dx, n = guess.x0, guess.dx, guess.shape[0]

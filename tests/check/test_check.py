@@ -180,3 +180,25 @@ def test_embed_until_readable_offsets_past_a_too_shallow_groove():
     from qr3d_slice.errors import QR3DError
     with pytest.raises(QR3DError, match="does not read"):
         embed_code(example("wave", max_offsets=1, ob_lim=0.99), until_readable=True)
+
+
+@pytest.mark.parametrize("tilt,refused", [(30.0, False), (50.0, True), (90.0, True)])
+def test_a_code_on_a_side_is_not_checked_from_the_gcodes_top_view(tilt, refused):
+    """--from-gcode sees the print from above; a code on a bottle's side (k
+    horizontal) got 'readable: yes' from the surface's own heights, the first
+    guess that the top view never corrected.  Past 45 degrees it is refused."""
+    from qr3d_slice.check.scene import field_from_roads
+    from qr3d_slice.embed.frame import QRFrame
+    from qr3d_slice.embed.grid import CodeGrid
+    from qr3d_slice.errors import QR3DError
+    from qr3d_slice.roads import read_roads
+    a = np.radians(tilt)
+    frame = QRFrame(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, np.cos(a), -np.sin(a)]),
+                    np.array([0, np.sin(a), np.cos(a)]))
+    grid = CodeGrid(np.zeros((21, 21), bool), 1.2)
+    roads = read_roads("G1 Z0.2 F600\nG1 X-20 Y-20 E1\nG1 X20 Y20 E2\n")
+    if refused:
+        with pytest.raises(QR3DError, match=f"the code faces {tilt:.0f} degrees away from up"):
+            field_from_roads(roads, frame, grid)
+    else:
+        field_from_roads(roads, frame, grid)      # seen from above: rendered
