@@ -110,6 +110,11 @@ def embed(part: Part, *, progress: Callable[[str], None] | None = None,
     return embedding(gr)
 
 
+def _reach_mm(grid: CodeGrid) -> float:
+    """From the code's centre to a corner of its transient zone."""
+    return float(np.sqrt(2.0) * (grid.half_extent + grid.module_mm))
+
+
 def _across_seam(part: Part, surf: BSplineSurface, uv0, grid: CodeGrid) -> QR3DError | None:
     """Why a STEP face's code does not go on: it crosses the face's seam, where
     the face's parameters wrap (the code would straddle both ends of them)."""
@@ -118,7 +123,7 @@ def _across_seam(part: Part, surf: BSplineSurface, uv0, grid: CodeGrid) -> QR3DE
     from ..brep import seam_distance
     centre = surf.evaluate([uv0[0]], [uv0[1]])[0]
     d = seam_distance(part.solid.brep.faces[part.solid.face], centre)
-    reach = np.sqrt(2.0) * (grid.half_extent + grid.module_mm)   # to a transient zone's corner
+    reach = _reach_mm(grid)
     if d is None or d >= reach:
         return None
     return QR3DError(part.file, "qr.at", f"the code with its buffer and transient zones crosses "
@@ -137,7 +142,7 @@ def _at_pole(part: Part, surf: BSplineSurface, uv0, grid: CodeGrid, *,
     from ..brep import pole_distance
     centre = surf.evaluate([uv0[0]], [uv0[1]])[0]
     d = pole_distance(part.solid.brep.faces[part.solid.face], centre)
-    reach = np.sqrt(2.0) * (grid.half_extent + grid.module_mm)   # to a transient zone's corner
+    reach = _reach_mm(grid)
     if not near and (d is None or d >= reach):
         return None
     where = "" if d is None else f", {d:.1f} mm from the code's centre"
