@@ -72,7 +72,7 @@ from OCP.TopAbs import (
     TopAbs_SHELL,
     TopAbs_SOLID,
 )
-from OCP.TopExp import TopExp, TopExp_Explorer
+from OCP.TopExp import TopExp_Explorer
 from OCP.TopLoc import TopLoc_Location
 from OCP.TopoDS import (
     TopoDS,
@@ -574,24 +574,23 @@ def seam_distance(face: TopoDS_Face, point) -> float | None:
     """How far (mm) `point` is from the face's seam, the edge where a face that
     closes on itself (a whole cylinder, cone, sphere) meets itself; None if it
     has none."""
-    seams = [TopoDS.Edge(e) for e in _iterate(face, TopAbs_EDGE)
-             if BRep_Tool.IsClosed_s(TopoDS.Edge(e), face)]
-    if not seams:
-        return None
-    v = _vertex(np.asarray(point, float))
-    return min(BRepExtrema_DistShapeShape(v, e).Value() for e in seams)
+    return _edges_distance(face, point, lambda e: BRep_Tool.IsClosed_s(e, face))
 
 
 def pole_distance(face: TopoDS_Face, point) -> float | None:
     """How far (mm) `point` is from the face's nearest pole, a point its parameter
     lines meet at (the top of a sphere: OCCT's degenerated edge there); None if
     it has none."""
-    poles = [TopoDS.Edge(e) for e in _iterate(face, TopAbs_EDGE)
-             if BRep_Tool.Degenerated_s(TopoDS.Edge(e))]
-    if not poles:
+    return _edges_distance(face, point, BRep_Tool.Degenerated_s)
+
+
+def _edges_distance(face: TopoDS_Face, point, which) -> float | None:
+    """The least distance (mm) from `point` to the face's edges `which` picks."""
+    edges = [e for e in (TopoDS.Edge(x) for x in _iterate(face, TopAbs_EDGE)) if which(e)]
+    if not edges:
         return None
     v = _vertex(np.asarray(point, float))
-    return min(BRepExtrema_DistShapeShape(v, TopExp.FirstVertex_s(e)).Value() for e in poles)
+    return min(BRepExtrema_DistShapeShape(v, e).Value() for e in edges)
 
 
 def code_clearance(face: TopoDS_Face | FaceSurface, uv, outline: bool = True) -> float:
